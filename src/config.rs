@@ -1,0 +1,719 @@
+//! Vehicle and filter configuration: the TOML schema, parsing and validation.
+//!
+//! One file (e.g. `config/hexarotor.toml`) describes the vehicle (mass, inertia, drag,
+//! rotors, whiskers) and the filter tuning. Parsing uses serde with `deny_unknown_fields`,
+//! so a typo in a key is an error that names the key; after parsing, [`Config::validate`]
+//! checks the physics (positive mass, finite numbers, covariances > 0, unique sensor ids…).
+//! Every error names the file, the key and what is wrong.
+//!
+//! Frames: body FRD, world NED, sensor frame S (z along the rod, base to tip). SI units.
+
+use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// A configuration error: which file, which key, what is wrong.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("{file}: cannot read: {source}")]
+    Io {
+        /// Path of the file.
+        file: PathBuf,
+        /// Underlying error.
+        source: std::io::Error,
+    },
+    /// TOML syntax error, unknown key, wrong type or missing key.
+    #[error("{file}: {message}")]
+    Parse {
+        /// Path of the file.
+        file: PathBuf,
+        /// The TOML parser's message (names the key and the line).
+        message: String,
+    },
+    /// The file parsed but a value is physically invalid.
+    #[error("{file}: key `{key}`: {message}")]
+    Invalid {
+        /// Path of the file.
+        file: PathBuf,
+        /// Dotted key, e.g. `rotors[2].thrust_max`.
+        key: String,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// The whole configuration file.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Rigid-body parameters.
+    pub vehicle: VehicleConfig,
+    /// Aerodynamic drag model (`eq:drag_force`).
+    pub drag: DragConfig,
+    /// The rotors, in the autopilot's output order.
+    pub rotors: Vec<RotorConfig>,
+    /// The whisker airflow sensors.
+    #[serde(default)]
+    pub whiskers: Vec<WhiskerConfig>,
+    /// Filter tuning.
+    pub filter: FilterConfig,
+}
+
+/// Rigid-body parameters of the vehicle (`eq:mav_dynamic_model`).
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleConfig {
+    /// Free-text name.
+    #[serde(default)]
+    pub name: String,
+    /// Mass m [kg].
+    pub mass: f64,
+    /// Inertia tensor J in body FRD [kg m²], row-major 3×3.
+    pub inertia: [[f64; 3]; 3],
+    /// Gravitational acceleration g [m/s²].
+    #[serde(default = "default_gravity")]
+    pub gravity: f64,
+    /// Air density ρ [kg/m³].
+    #[serde(default = "default_air_density")]
+    pub air_density: f64,
+}
+
+fn default_gravity() -> f64 {
+    9.80665
+}
+fn default_air_density() -> f64 {
+    1.225
+}
+
+/// Aerodynamic drag of the airframe.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct DragConfig {
+    /// Linear isotropic drag coefficient μ1 [N/(m/s)] (`eq:drag_force`).
+    pub mu1: f64,
+    /// Quadratic isotropic drag coefficient μ2 [N/(m/s)²] (`eq:drag_force`).
+    pub mu2: f64,
+}
+
+/// Spin direction of a rotor seen from above.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Spin {
+    /// Clockwise seen from above: reaction torque is negative about z_B (FRD).
+    Cw,
+    /// Counter-clockwise seen from above: reaction torque is positive about z_B (FRD).
+    Ccw,
+}
+
+impl Spin {
+    /// Sign of the yaw reaction torque about +z_B (down) per unit thrust.
+    pub fn yaw_sign(self) -> f64 {
+        match self {
+            Spin::Cw => -1.0,
+            Spin::Ccw => 1.0,
+        }
+    }
+}
+
+/// One rotor: geometry, thrust curve and PWM range.
+///
+/// Thrust from normalized throttle u ∈ [0, 1] follows PX4's `THR_MDL_FAC` model:
+/// `T(u) = thrust_max · ((1 − f) u + f u²)` with `f = thrust_model_factor`.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RotorConfig {
+    /// Rotor hub position in body FRD [m].
+    pub position_b: [f64; 3],
+    /// Spin direction seen from above.
+    pub spin: Spin,
+    /// Thrust at full throttle [N].
+    pub thrust_max: f64,
+    /// Thrust-curve shape factor f ∈ [0, 1] (0: linear, 1: quadratic in throttle).
+    pub thrust_model_factor: f64,
+    /// Yaw reaction torque per unit thrust k_m [m] (N·m per N).
+    pub yaw_torque_coeff: f64,
+    /// PWM pulse width at zero throttle [µs].
+    #[serde(default = "default_pwm_min")]
+    pub pwm_min: u16,
+    /// PWM pulse width at full throttle [µs].
+    #[serde(default = "default_pwm_max")]
+    pub pwm_max: u16,
+    /// Autopilot output channel (1-based, as in SERVO_OUTPUT_RAW servoN_raw).
+    pub output_channel: u8,
+}
+
+fn default_pwm_min() -> u16 {
+    1000
+}
+fn default_pwm_max() -> u16 {
+    2000
+}
+
+/// Which magnet pole faces the rod (`eq:from_b_to_theta`: south up means use −b).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MagnetPolarity {
+    /// North pole faces the rod: b_z > 0 at rest.
+    NorthUp,
+    /// South pole faces the rod: b_z < 0 at rest, −b is used.
+    SouthUp,
+}
+
+impl MagnetPolarity {
+    /// The factor applied to b before `eq:from_b_to_theta`.
+    pub fn sign(self) -> f64 {
+        match self {
+            MagnetPolarity::NorthUp => 1.0,
+            MagnetPolarity::SouthUp => -1.0,
+        }
+    }
+}
+
+/// Orientation of a sensor frame S relative to the body: R_B^S (S → B).
+///
+/// Give either both axes of S expressed in body FRD (`x_axis_b`, `z_axis_b`; y follows
+/// right-handed) or a Hamilton quaternion `quat_wxyz` rotating S → B.
+#[derive(Debug, Clone, Default, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct RotationSpec {
+    /// The sensor's x axis expressed in body FRD.
+    pub x_axis_b: Option<[f64; 3]>,
+    /// The sensor's z axis (the rod, base to tip) expressed in body FRD.
+    pub z_axis_b: Option<[f64; 3]>,
+    /// Hamilton quaternion (w, x, y, z) rotating S → B.
+    pub quat_wxyz: Option<[f64; 4]>,
+}
+
+/// I2C location of a whisker's magnetometer.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct I2cLocation {
+    /// Linux I2C device, e.g. `/dev/i2c-1`.
+    pub bus: String,
+    /// TCA9548A channel (0–7) if the sensor sits behind a mux.
+    pub mux_channel: Option<u8>,
+    /// 7-bit I2C address of the MLX90393 (0x0C–0x0F).
+    pub address: u8,
+}
+
+/// One whisker airflow sensor.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct WhiskerConfig {
+    /// Unique sensor id (0-based; used in WHISKER_RAW.sensor_id).
+    pub id: u8,
+    /// Free-text name.
+    #[serde(default)]
+    pub name: String,
+    /// Position of the sensor base (the spring's pivot) in body FRD, r_S_b [m].
+    pub position_b: [f64; 3],
+    /// Orientation R_B^S.
+    pub rotation: RotationSpec,
+    /// Lumped coefficient c_i = ρ/2 c_D a_xy / (k l) [rad/(m/s)²] (sensor identification).
+    pub coeff: f64,
+    /// Magnet polarity.
+    pub magnet: MagnetPolarity,
+    /// Where the chip is on the I2C bus.
+    pub i2c: I2cLocation,
+}
+
+/// Filter tuning: process noise, measurement noise, initial uncertainty, gates.
+///
+/// Process noise densities are continuous-time: the discrete covariance added over a
+/// step dt is σ² dt.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct FilterConfig {
+    /// Random-walk density of f_touch [N/√s].
+    pub q_f_touch: f64,
+    /// Random-walk density of v_wind [m/s/√s].
+    pub q_v_wind: f64,
+    /// Velocity process noise density (unmodelled forces / m) [m/s/√s].
+    pub q_velocity: f64,
+    /// Angular-rate process noise density (unmodelled torques / J) [rad/s/√s].
+    pub q_omega: f64,
+    /// Position process noise density [m/√s].
+    pub q_position: f64,
+    /// Attitude process noise density [rad/√s].
+    pub q_attitude: f64,
+    /// Odometry position noise σ [m].
+    pub r_position: f64,
+    /// Odometry attitude noise σ [rad].
+    pub r_attitude: f64,
+    /// Odometry velocity noise σ [m/s].
+    pub r_velocity: f64,
+    /// Odometry angular-rate noise σ [rad/s].
+    pub r_omega: f64,
+    /// Whisker deflection-angle noise σ [rad].
+    pub r_theta: f64,
+    /// Body-airflow measurement noise σ per axis [m/s] (LSTM), x/y/z.
+    pub r_airflow: [f64; 3],
+    /// Initial σ of f_touch [N].
+    pub p0_f_touch: f64,
+    /// Initial σ of v_wind [m/s].
+    pub p0_v_wind: f64,
+    /// Innovation gate: normalized innovation squared threshold per update, as a
+    /// chi-square probability (e.g. 0.9999).
+    #[serde(default = "default_gate_probability")]
+    pub gate_probability: f64,
+    /// Unscented transform spread α.
+    #[serde(default = "default_ut_alpha")]
+    pub ut_alpha: f64,
+    /// Unscented transform prior-knowledge parameter β (2 is optimal for Gaussians).
+    #[serde(default = "default_ut_beta")]
+    pub ut_beta: f64,
+    /// Unscented transform secondary scaling κ.
+    #[serde(default)]
+    pub ut_kappa: f64,
+}
+
+fn default_gate_probability() -> f64 {
+    0.9999
+}
+fn default_ut_alpha() -> f64 {
+    0.5
+}
+fn default_ut_beta() -> f64 {
+    2.0
+}
+
+impl Config {
+    /// Reads, parses and validates a configuration file.
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            file: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml_str(&text, path)
+    }
+
+    /// Parses and validates TOML text; `file` is only used in error messages.
+    pub fn from_toml_str(text: &str, file: impl AsRef<Path>) -> Result<Self, ConfigError> {
+        let file = file.as_ref();
+        let cfg: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            file: file.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        cfg.validate(file)?;
+        Ok(cfg)
+    }
+
+    /// Checks every value for physical sense. `file` names the source in errors.
+    pub fn validate(&self, file: &Path) -> Result<(), ConfigError> {
+        let mut v = Validator { file };
+        let veh = &self.vehicle;
+        v.positive("vehicle.mass", veh.mass)?;
+        v.positive("vehicle.gravity", veh.gravity)?;
+        v.positive("vehicle.air_density", veh.air_density)?;
+        for (r, row) in veh.inertia.iter().enumerate() {
+            for (c, x) in row.iter().enumerate() {
+                v.finite(&format!("vehicle.inertia[{r}][{c}]"), *x)?;
+            }
+        }
+        let j = self.inertia();
+        if (j - j.transpose()).abs().max() > 1e-12 * j.abs().max().max(1.0) {
+            return v.fail("vehicle.inertia", "must be symmetric");
+        }
+        if j.cholesky().is_none() {
+            return v.fail("vehicle.inertia", "must be positive definite");
+        }
+        v.non_negative("drag.mu1", self.drag.mu1)?;
+        v.non_negative("drag.mu2", self.drag.mu2)?;
+
+        if self.rotors.is_empty() {
+            return v.fail("rotors", "at least one rotor is required");
+        }
+        let mut channels = Vec::new();
+        for (i, r) in self.rotors.iter().enumerate() {
+            let k = |f: &str| format!("rotors[{i}].{f}");
+            for (a, x) in r.position_b.iter().enumerate() {
+                v.finite(&format!("rotors[{i}].position_b[{a}]"), *x)?;
+            }
+            v.positive(&k("thrust_max"), r.thrust_max)?;
+            v.finite(&k("thrust_model_factor"), r.thrust_model_factor)?;
+            if !(0.0..=1.0).contains(&r.thrust_model_factor) {
+                return v.fail(&k("thrust_model_factor"), "must be within [0, 1]");
+            }
+            v.non_negative(&k("yaw_torque_coeff"), r.yaw_torque_coeff)?;
+            if r.pwm_max <= r.pwm_min {
+                return v.fail(&k("pwm_max"), "must be greater than pwm_min");
+            }
+            if r.output_channel == 0 || r.output_channel > 32 {
+                return v.fail(&k("output_channel"), "must be within 1..=32");
+            }
+            if channels.contains(&r.output_channel) {
+                return v.fail(&k("output_channel"), "is used by another rotor");
+            }
+            channels.push(r.output_channel);
+        }
+        let total_thrust: f64 = self.rotors.iter().map(|r| r.thrust_max).sum();
+        if total_thrust <= veh.mass * veh.gravity {
+            return v.fail(
+                "rotors",
+                &format!(
+                    "total thrust_max {total_thrust:.2} N cannot lift the vehicle's weight {:.2} N",
+                    veh.mass * veh.gravity
+                ),
+            );
+        }
+
+        let mut ids = Vec::new();
+        let mut locations: Vec<(&str, Option<u8>, u8)> = Vec::new();
+        for (i, w) in self.whiskers.iter().enumerate() {
+            let k = |f: &str| format!("whiskers[{i}].{f}");
+            if ids.contains(&w.id) {
+                return v.fail(&k("id"), &format!("sensor id {} is not unique", w.id));
+            }
+            ids.push(w.id);
+            for (a, x) in w.position_b.iter().enumerate() {
+                v.finite(&format!("whiskers[{i}].position_b[{a}]"), *x)?;
+            }
+            w.rotation
+                .to_rotation()
+                .map_err(|m| v.err(&k("rotation"), &m))?;
+            v.positive(&k("coeff"), w.coeff)?;
+            if !(0x0C..=0x0F).contains(&w.i2c.address) {
+                return v.fail(
+                    &k("i2c.address"),
+                    &format!(
+                        "0x{:02X} is not an MLX90393 address (0x0C–0x0F)",
+                        w.i2c.address
+                    ),
+                );
+            }
+            if let Some(ch) = w.i2c.mux_channel {
+                if ch > 7 {
+                    return v.fail(&k("i2c.mux_channel"), "a TCA9548A has channels 0–7");
+                }
+            }
+            if w.i2c.bus.is_empty() {
+                return v.fail(&k("i2c.bus"), "must name a device, e.g. /dev/i2c-1");
+            }
+            let loc = (w.i2c.bus.as_str(), w.i2c.mux_channel, w.i2c.address);
+            if locations.contains(&loc) {
+                return v.fail(
+                    &k("i2c"),
+                    "another sensor has the same bus, channel and address",
+                );
+            }
+            locations.push(loc);
+        }
+
+        let f = &self.filter;
+        for (key, x) in [
+            ("filter.q_f_touch", f.q_f_touch),
+            ("filter.q_v_wind", f.q_v_wind),
+            ("filter.q_velocity", f.q_velocity),
+            ("filter.q_omega", f.q_omega),
+            ("filter.q_position", f.q_position),
+            ("filter.q_attitude", f.q_attitude),
+            ("filter.r_position", f.r_position),
+            ("filter.r_attitude", f.r_attitude),
+            ("filter.r_velocity", f.r_velocity),
+            ("filter.r_omega", f.r_omega),
+            ("filter.r_theta", f.r_theta),
+            ("filter.r_airflow[0]", f.r_airflow[0]),
+            ("filter.r_airflow[1]", f.r_airflow[1]),
+            ("filter.r_airflow[2]", f.r_airflow[2]),
+            ("filter.p0_f_touch", f.p0_f_touch),
+            ("filter.p0_v_wind", f.p0_v_wind),
+            ("filter.ut_alpha", f.ut_alpha),
+        ] {
+            v.positive(key, x)?;
+        }
+        v.non_negative("filter.ut_beta", f.ut_beta)?;
+        v.finite("filter.ut_kappa", f.ut_kappa)?;
+        if !(f.gate_probability > 0.0 && f.gate_probability < 1.0) {
+            return v.fail("filter.gate_probability", "must be within (0, 1)");
+        }
+        Ok(())
+    }
+
+    /// The inertia tensor J as a matrix [kg m²].
+    pub fn inertia(&self) -> Matrix3<f64> {
+        Matrix3::from_fn(|r, c| self.vehicle.inertia[r][c])
+    }
+}
+
+impl RotationSpec {
+    /// The rotation S → B, or a message saying what is wrong with the spec.
+    pub fn to_rotation(&self) -> Result<UnitQuaternion<f64>, String> {
+        match (self.x_axis_b, self.z_axis_b, self.quat_wxyz) {
+            (None, None, Some(q)) => {
+                if q.iter().any(|x| !x.is_finite()) {
+                    return Err("quat_wxyz has a non-finite component".into());
+                }
+                let n = q.iter().map(|x| x * x).sum::<f64>().sqrt();
+                if (n - 1.0).abs() > 1e-6 {
+                    return Err(format!("quat_wxyz must be a unit quaternion (norm {n:.6})"));
+                }
+                Ok(UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                    q[0], q[1], q[2], q[3],
+                )))
+            }
+            (Some(x), Some(z), None) => {
+                let x = Vector3::from(x);
+                let z = Vector3::from(z);
+                if x.iter().chain(z.iter()).any(|a| !a.is_finite()) {
+                    return Err("axis has a non-finite component".into());
+                }
+                if (x.norm() - 1.0).abs() > 1e-6 || (z.norm() - 1.0).abs() > 1e-6 {
+                    return Err("x_axis_b and z_axis_b must be unit vectors".into());
+                }
+                if x.dot(&z).abs() > 1e-6 {
+                    return Err("x_axis_b and z_axis_b must be orthogonal".into());
+                }
+                let y = z.cross(&x);
+                let m = Matrix3::from_columns(&[x, y, z]);
+                Ok(UnitQuaternion::from_rotation_matrix(
+                    &Rotation3::from_matrix_unchecked(m),
+                ))
+            }
+            _ => Err("give either x_axis_b and z_axis_b, or quat_wxyz alone".into()),
+        }
+    }
+}
+
+struct Validator<'a> {
+    file: &'a Path,
+}
+
+impl Validator<'_> {
+    fn err(&self, key: &str, message: &str) -> ConfigError {
+        ConfigError::Invalid {
+            file: self.file.to_path_buf(),
+            key: key.to_string(),
+            message: message.to_string(),
+        }
+    }
+    fn fail(&self, key: &str, message: &str) -> Result<(), ConfigError> {
+        Err(self.err(key, message))
+    }
+    fn finite(&mut self, key: &str, x: f64) -> Result<(), ConfigError> {
+        if x.is_finite() {
+            Ok(())
+        } else {
+            self.fail(key, &format!("must be a finite number, got {x}"))
+        }
+    }
+    fn positive(&mut self, key: &str, x: f64) -> Result<(), ConfigError> {
+        self.finite(key, x)?;
+        if x > 0.0 {
+            Ok(())
+        } else {
+            self.fail(key, &format!("must be > 0, got {x}"))
+        }
+    }
+    fn non_negative(&mut self, key: &str, x: f64) -> Result<(), ConfigError> {
+        self.finite(key, x)?;
+        if x >= 0.0 {
+            Ok(())
+        } else {
+            self.fail(key, &format!("must be ≥ 0, got {x}"))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const SHIPPED: &str = include_str!("../config/hexarotor.toml");
+
+    fn with(replace: &str, by: &str) -> Result<Config, ConfigError> {
+        assert!(SHIPPED.contains(replace), "test fixture lacks `{replace}`");
+        Config::from_toml_str(&SHIPPED.replacen(replace, by, 1), "test.toml")
+    }
+
+    fn invalid_key(r: Result<Config, ConfigError>) -> String {
+        match r {
+            Err(ConfigError::Invalid { key, file, .. }) => {
+                assert_eq!(file, PathBuf::from("test.toml"));
+                key
+            }
+            other => panic!("expected Invalid, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn shipped_config_is_the_papers_vehicle() {
+        let c = Config::from_toml_str(SHIPPED, "hexarotor.toml").unwrap();
+        assert_eq!(c.vehicle.mass, 1.31);
+        assert_eq!(c.drag.mu1, 0.20);
+        assert_eq!(c.drag.mu2, 0.07);
+        assert_eq!(c.rotors.len(), 6);
+        assert_eq!(c.whiskers.len(), 4);
+        let cw = c.rotors.iter().filter(|r| r.spin == Spin::Cw).count();
+        assert_eq!(cw, 3);
+    }
+
+    #[test]
+    fn whiskers_cover_every_airflow_direction() {
+        // For any airflow direction, at least one rod is not aligned with it:
+        // the component of v orthogonal to the rod must be ≥ 0.5 |v| for some sensor.
+        let c = Config::from_toml_str(SHIPPED, "hexarotor.toml").unwrap();
+        let rods: Vec<Vector3<f64>> = c
+            .whiskers
+            .iter()
+            .map(|w| w.rotation.to_rotation().unwrap() * Vector3::z())
+            .collect();
+        for i in 0..20 {
+            for j in 0..40 {
+                let el = -std::f64::consts::FRAC_PI_2 + std::f64::consts::PI * i as f64 / 19.0;
+                let az = 2.0 * std::f64::consts::PI * j as f64 / 40.0;
+                let v = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+                let best = rods
+                    .iter()
+                    .map(|r| (v - r * r.dot(&v)).norm())
+                    .fold(0.0, f64::max);
+                assert!(best >= 0.5, "direction {v:?} excites no whisker ({best})");
+            }
+        }
+    }
+
+    #[test]
+    fn top_whisker_rod_points_up_in_frd() {
+        let c = Config::from_toml_str(SHIPPED, "hexarotor.toml").unwrap();
+        let top = &c.whiskers[0];
+        let rod_b = top.rotation.to_rotation().unwrap() * Vector3::z();
+        assert!((rod_b - Vector3::new(0.0, 0.0, -1.0)).norm() < 1e-12);
+    }
+
+    #[test]
+    fn unknown_key_is_named() {
+        let r = with("mass = 1.31", "mass = 1.31\nmas = 1.0");
+        match r {
+            Err(ConfigError::Parse { message, .. }) => {
+                assert!(message.contains("mas"), "{message}")
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn missing_key_is_named() {
+        let r = with("mass = 1.31", "");
+        match r {
+            Err(ConfigError::Parse { message, .. }) => {
+                assert!(message.contains("mass"), "{message}")
+            }
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn non_positive_mass() {
+        assert_eq!(
+            invalid_key(with("mass = 1.31", "mass = -1.31")),
+            "vehicle.mass"
+        );
+    }
+
+    #[test]
+    fn non_finite_number() {
+        assert_eq!(invalid_key(with("\nmu1 = 0.20", "\nmu1 = nan")), "drag.mu1");
+    }
+
+    #[test]
+    fn inertia_not_positive_definite() {
+        assert_eq!(
+            invalid_key(with("[0.015, 0.0, 0.0]", "[-0.015, 0.0, 0.0]")),
+            "vehicle.inertia"
+        );
+    }
+
+    #[test]
+    fn no_rotors() {
+        let text: String = SHIPPED
+            .split("[[rotors]]")
+            .enumerate()
+            .map(|(i, s)| {
+                if i == 0 {
+                    s.to_string()
+                } else {
+                    s.split_once("[[whiskers]]")
+                        .map(|(_, rest)| format!("[[whiskers]]{rest}"))
+                        .unwrap_or_default()
+                }
+            })
+            .collect();
+        let r = Config::from_toml_str(&text, "test.toml");
+        match r {
+            Err(ConfigError::Parse { message, .. }) => assert!(message.contains("rotors")),
+            Err(ConfigError::Invalid { key, .. }) => assert_eq!(key, "rotors"),
+            other => panic!("{other:?}"),
+        }
+    }
+
+    #[test]
+    fn duplicate_sensor_id() {
+        assert_eq!(invalid_key(with("id = 1", "id = 0")), "whiskers[1].id");
+    }
+
+    #[test]
+    fn non_unit_quaternion() {
+        let text = SHIPPED.replacen(
+            "rotation.x_axis_b = [1.0, 0.0, 0.0]\nrotation.z_axis_b = [0.0, 0.0, -1.0]",
+            "rotation.quat_wxyz = [1.0, 0.1, 0.0, 0.0]",
+            1,
+        );
+        assert_ne!(text, SHIPPED);
+        let r = Config::from_toml_str(&text, "test.toml");
+        assert_eq!(invalid_key(r), "whiskers[0].rotation");
+    }
+
+    #[test]
+    fn non_orthogonal_axes() {
+        let text = SHIPPED.replacen(
+            "rotation.x_axis_b = [1.0, 0.0, 0.0]\nrotation.z_axis_b = [0.0, 0.0, -1.0]",
+            "rotation.x_axis_b = [1.0, 0.0, 0.0]\nrotation.z_axis_b = [1.0, 0.0, 0.0]",
+            1,
+        );
+        assert_ne!(text, SHIPPED);
+        assert_eq!(
+            invalid_key(Config::from_toml_str(&text, "test.toml")),
+            "whiskers[0].rotation"
+        );
+    }
+
+    #[test]
+    fn covariance_must_be_positive() {
+        assert_eq!(
+            invalid_key(with("r_theta = ", "r_theta = 0.0 #")),
+            "filter.r_theta"
+        );
+    }
+
+    #[test]
+    fn bad_i2c_address() {
+        assert_eq!(
+            invalid_key(with("address = 0x0C", "address = 0x1C")),
+            "whiskers[0].i2c.address"
+        );
+    }
+
+    #[test]
+    fn pwm_range_inverted() {
+        assert_eq!(
+            invalid_key(with("pwm_min = 1000", "pwm_min = 2100")),
+            "rotors[0].pwm_max"
+        );
+    }
+
+    #[test]
+    fn too_weak_to_fly() {
+        let text = SHIPPED.replace("thrust_max = 5.5", "thrust_max = 2.0");
+        assert_eq!(
+            invalid_key(Config::from_toml_str(&text, "test.toml")),
+            "rotors"
+        );
+    }
+
+    #[test]
+    fn missing_file_names_path() {
+        let e = Config::load("/nonexistent/whiskerd.toml").unwrap_err();
+        assert!(e.to_string().contains("/nonexistent/whiskerd.toml"));
+    }
+}

@@ -1,0 +1,8 @@
+//! whiskerd: wind, drag and interaction-force estimation for multirotors with whisker
+//! airflow sensors, after "Touch the Wind" (Tagliabue, Paris et al.).
+//!
+//! Data flow (see `DESIGN.md` §1): inputs become timestamped events, the estimator
+//! (an unscented Kalman filter over the paper's models) turns them into estimates.
+#![warn(missing_docs)]
+
+pub mod config;
