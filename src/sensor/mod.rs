@@ -1,0 +1,8 @@
+//! Whisker airflow sensors (`DESIGN.md` §1, the paper's "sensor driver" node):
+//! the MLX90393 magnetometer driver, the I2C bus plumbing (shared bus, TCA9548A mux,
+//! Linux `/dev/i2c-N`), and the whisker processing b → θ.
+
+pub mod bus;
+pub mod linux;
+pub mod mlx90393;
+pub mod tca9548a;
