@@ -15,7 +15,7 @@
 //! # use whiskerd::sensor::mlx90393::{Mlx90393, Config, Axes};
 //! # fn f<I: embedded_hal::i2c::I2c, D: embedded_hal::delay::DelayNs>(i2c: I, mut delay: D)
 //! #   -> Result<(), whiskerd::sensor::mlx90393::Error<I::Error>> {
-//! let mut chip = Mlx90393::new(i2c, 0x0C)?;
+//! let mut chip = Mlx90393::new(i2c, 0x0C);
 //! chip.init(Config::default(), &mut delay)?;
 //! let m = chip.measure(Axes::XYZT, &mut delay)?;
 //! println!("b = {:?} µT at {:?} °C", m.field_ut(), m.temperature_c());
