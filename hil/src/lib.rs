@@ -2,3 +2,4 @@
 //! controller, wind and interaction forces, whisker physics, emulated MLX90393 chips on an
 //! emulated I2C bus, and a mock autopilot. Its truth physics is deliberately richer than
 //! the estimator's model.
+pub mod i2c;
