@@ -3,3 +3,4 @@
 //! emulated I2C bus, and a mock autopilot. Its truth physics is deliberately richer than
 //! the estimator's model.
 pub mod i2c;
+pub mod whisker;
