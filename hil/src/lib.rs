@@ -2,5 +2,19 @@
 //! controller, wind and interaction forces, whisker physics, emulated MLX90393 chips on an
 //! emulated I2C bus, and a mock autopilot. Its truth physics is deliberately richer than
 //! the estimator's model.
+#![warn(missing_docs)]
+
+pub mod aero;
+pub mod controller;
 pub mod i2c;
+pub mod imu;
+pub mod motor;
+pub mod odometry;
+pub mod rng;
+pub mod scenario;
+pub mod sim;
+pub mod touch;
+pub mod trajectory;
+pub mod vehicle;
 pub mod whisker;
+pub mod wind;
