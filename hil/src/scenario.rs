@@ -29,6 +29,7 @@ use crate::odometry::OdometryConfig;
 use crate::touch::TouchSpec;
 use crate::trajectory::TrajectoryConfig;
 use crate::vehicle::TruthConfig;
+use crate::whisker::{WhiskerError, WhiskerTruthParams};
 use crate::wind::WindSource;
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -110,12 +111,20 @@ pub struct SensorsConfig {
     pub odometry: OdometryConfig,
     /// Rate of the truth message in recordings [Hz] (≥ 50).
     pub truth_rate_hz: Option<f64>,
+    /// Rate at which whisker readings are published (WHISKER_RAW) [Hz] (default 50, the
+    /// paper's sensor driver rate).
+    pub whisker_rate_hz: Option<f64>,
 }
 
 impl SensorsConfig {
     /// The truth message rate [Hz] (default 50).
     pub fn truth_rate(&self) -> f64 {
         self.truth_rate_hz.unwrap_or(50.0)
+    }
+
+    /// The whisker publication rate [Hz] (default 50).
+    pub fn whisker_rate(&self) -> f64 {
+        self.whisker_rate_hz.unwrap_or(50.0)
     }
 }
 
@@ -153,6 +162,9 @@ pub struct Scenario {
     /// Sensor settings.
     #[serde(default)]
     pub sensors: SensorsConfig,
+    /// Truth parameters of the whisker sensors (see [`crate::whisker::params`]).
+    #[serde(default)]
+    pub whiskers: WhiskerTruthParams,
 }
 
 /// A scenario with its vehicle config loaded.
@@ -287,6 +299,17 @@ impl Scenario {
                 ));
             }
         }
+        let wr = self.sensors.whisker_rate();
+        if !(wr.is_finite() && wr > 0.0 && wr <= s.rate_hz) {
+            return Err((
+                "sensors.whisker_rate_hz".into(),
+                format!("must be within (0, sim.rate_hz], got {wr}"),
+            ));
+        }
+        self.whiskers.validate().map_err(|e| match e {
+            WhiskerError::Param { key, message } => (format!("whiskers.{key}"), message),
+            other => ("whiskers".to_string(), other.to_string()),
+        })?;
         let tr = self.sensors.truth_rate();
         if !(tr.is_finite() && tr >= 50.0 && tr <= s.rate_hz) {
             return Err((

@@ -41,6 +41,7 @@ use crate::trajectory::{Phase, TrajectoryGenerator};
 use crate::vehicle::{
     Evaluation, ParamError, RotorArray, Surroundings, VehicleParams, VehicleState, MAX_ROTORS,
 };
+use crate::whisker::{WhiskerArray, WhiskerError, WhiskerInputs, WhiskerTruth};
 use crate::wind::WindField;
 use nalgebra::{UnitQuaternion, Vector3};
 use whiskerd::config::Config;
@@ -57,6 +58,9 @@ pub enum SimError {
     /// The scenario is invalid.
     #[error("scenario: key `{0}`: {1}")]
     Scenario(String, String),
+    /// The whisker sensors cannot be built.
+    #[error("whiskers: {0}")]
+    Whisker(#[from] WhiskerError),
 }
 
 /// The ground truth of one instant (what the project's truth message carries, and more).
@@ -138,6 +142,22 @@ pub struct StepOutput {
     pub odometry: Option<OdometrySample>,
     /// The motor outputs applied over the step.
     pub motors: MotorOutputs,
+    /// Whether a whisker publication (WHISKER_RAW, at `sensors.whisker_rate_hz`) is due:
+    /// read [`Sim::whisker_readings`]. The rods themselves are integrated every step.
+    pub whiskers_due: bool,
+}
+
+fn whisker_inputs<'a>(tr: &'a Truth, gravity: f64, wind: &'a [Vector3<f64>]) -> WhiskerInputs<'a> {
+    WhiskerInputs {
+        q_wb: tr.q_bw,
+        v_w: tr.v_w,
+        omega_b: tr.omega_b,
+        omega_dot_b: tr.alpha_b,
+        a_w: tr.a_w,
+        gravity_w: Vector3::new(0.0, 0.0, gravity),
+        rotor_thrust: &tr.thrust[..tr.n_rotors],
+        wind_at_sensor_w: wind,
+    }
 }
 
 struct Env<'a> {
@@ -182,6 +202,11 @@ pub struct Sim {
     pwm_range: Vec<(u16, u16)>,
     channels: [u8; MAX_ROTORS],
     truth: Truth,
+    whiskers: Option<WhiskerArray>,
+    wind_at_sensors: Vec<Vector3<f64>>,
+    whisker_every: f64,
+    next_whisker: u64,
+    n_whisker: u64,
 }
 
 impl Sim {
@@ -205,6 +230,13 @@ impl Sim {
             SimRng::stream(seed, "odometry"),
             dt,
         );
+        let whiskers = if vehicle.whiskers.is_empty() {
+            None
+        } else {
+            // The whisker streams are derived from the world seed but kept apart from it.
+            let wseed = SimRng::stream(seed, "whiskers").next_u64();
+            Some(WhiskerArray::new(vehicle, &scenario.whiskers, wseed)?)
+        };
         let mut channels = [0u8; MAX_ROTORS];
         for (i, r) in vehicle.rotors.iter().enumerate().take(MAX_ROTORS) {
             channels[i] = r.output_channel;
@@ -239,6 +271,11 @@ impl Sim {
                 .map(|r| (r.pwm_min, r.pwm_max))
                 .collect(),
             channels,
+            wind_at_sensors: vec![Vector3::zeros(); vehicle.whiskers.len()],
+            whiskers,
+            whisker_every: scenario.sim.rate_hz / scenario.sensors.whisker_rate(),
+            next_whisker: 1,
+            n_whisker: 0,
             truth: Truth {
                 t: 0.0,
                 phase: Phase::Idle,
@@ -267,6 +304,7 @@ impl Sim {
         sim.next_imu = 1;
         sim.next_odo = 1;
         sim.refresh_truth();
+        sim.settle_whiskers()?;
         let tr = sim.truth;
         sim.odometry.record(Kinematics {
             t: tr.t,
@@ -344,6 +382,47 @@ impl Sim {
     pub fn finished(&self) -> bool {
         self.time() >= self.max_duration - 0.5 * self.dt
             || self.landed_since.is_some_and(|t0| self.time() - t0 >= 1.0)
+    }
+
+    /// The whisker array (None if the vehicle has no whiskers).
+    pub fn whisker_array(&self) -> Option<&WhiskerArray> {
+        self.whiskers.as_ref()
+    }
+
+    /// The whisker readings of the last step (field at each chip and its truth), in the
+    /// config's whisker order; empty if the vehicle has no whiskers.
+    pub fn whisker_readings(&self) -> &[WhiskerTruth] {
+        self.whiskers.as_ref().map(|w| w.last()).unwrap_or(&[])
+    }
+
+    fn sample_wind_at_sensors(&mut self) {
+        if let Some(w) = &self.whiskers {
+            let t = self.time();
+            for (i, s) in w.sensors().iter().enumerate() {
+                let p = self.state.p_w + self.state.q_bw.transform_vector(&s.r_fins_b);
+                self.wind_at_sensors[i] = self.wind.velocity_w(&p, t);
+            }
+        }
+    }
+
+    fn settle_whiskers(&mut self) -> Result<(), WhiskerError> {
+        self.sample_wind_at_sensors();
+        if let Some(w) = &mut self.whiskers {
+            let inputs = whisker_inputs(&self.truth, self.params.gravity, &self.wind_at_sensors);
+            w.settle(&inputs)?;
+        }
+        Ok(())
+    }
+
+    fn step_whiskers(&mut self) {
+        self.sample_wind_at_sensors();
+        if let Some(w) = &mut self.whiskers {
+            let inputs = whisker_inputs(&self.truth, self.params.gravity, &self.wind_at_sensors);
+            if let Err(e) = w.step(self.dt, &inputs) {
+                // Only a non-finite truth could cause this: log it and keep flying.
+                tracing::warn!(error = %e, t = self.truth.t, "whisker step rejected");
+            }
+        }
     }
 
     /// The motor outputs currently applied.
@@ -460,6 +539,12 @@ impl Sim {
         }
         // 4. Truth and sensors.
         self.refresh_truth();
+        self.step_whiskers();
+        let whiskers_due = self.whiskers.is_some() && self.k >= self.next_whisker;
+        if whiskers_due {
+            self.n_whisker += 1;
+            self.next_whisker = (self.n_whisker as f64 * self.whisker_every).round() as u64 + 1;
+        }
         let tr = &self.truth;
         self.odometry.record(Kinematics {
             t: tr.t,
@@ -487,6 +572,7 @@ impl Sim {
             imu,
             odometry,
             motors,
+            whiskers_due,
         }
     }
 

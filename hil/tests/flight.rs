@@ -276,3 +276,55 @@ fn sensor_rates_and_imu_reads_specific_force() {
         }
     }
 }
+
+#[test]
+fn whiskers_see_the_blower_at_their_own_locations() {
+    let extra = "[[wind]]\nkind = \"blower\"\nposition_ned = [0.0, -4.0, -1.5]\ndirection_ned = [0.0, 1.0, 0.0]\nexit_speed = 60.0\nnozzle_diameter = 0.04\nspread = 0.3\non = [[12.0, 1000.0]]\n";
+    let mut s = sim(&hover(extra, 40.0));
+    let n_sensors = s.whisker_readings().len();
+    assert_eq!(n_sensors, 4);
+    run_to_execution(&mut s);
+    // Before the blower: hovering in still air, only propeller wash and noise.
+    let still: Vec<f64> = s
+        .whisker_readings()
+        .iter()
+        .map(|w| w.v_air_no_wash_s.norm())
+        .collect();
+    assert!(
+        still.iter().all(|v| *v < 0.05),
+        "still air at the sensors: {still:?}"
+    );
+    let left = 20.0 - s.time();
+    let mut due = 0;
+    s.run_until(s.time() + left, |o| due += o.whiskers_due as usize);
+    let t0 = s.time();
+    // 50 Hz publication.
+    assert!(
+        (due as f64 - 50.0 * left).abs() <= 1.0,
+        "{due} publications in {left} s"
+    );
+    let tr = *s.truth();
+    for (i, w) in s.whisker_readings().iter().enumerate() {
+        let sensor = &s.whisker_array().unwrap().sensors()[i];
+        // What the array saw without wash, back in body axes, is the body airflow up to
+        // the jet's variation across the airframe (sensors sit up to 0.44 m from the CoM).
+        let v_b = sensor.q_bs * w.v_air_no_wash_s;
+        let p = tr.p_w + tr.q_bw * sensor.r_fins_b;
+        let v_expected_b = tr.q_bw.inverse() * (s.wind_field().velocity_w(&p, t0) - tr.v_w)
+            - tr.omega_b.cross(&sensor.r_fins_b);
+        assert!(
+            (v_b - v_expected_b).norm() < 1e-6,
+            "sensor {i}: {v_b:?} vs {v_expected_b:?}"
+        );
+        // A wide (diffuser) jet: within 0.45 m of the axis it keeps > 90 % of its speed.
+        assert!(
+            (v_b - tr.v_air_b).norm() < 0.4,
+            "sensor {i}: {v_b:?} vs CoM {:?}",
+            tr.v_air_b
+        );
+    }
+    // The front guard whisker's rod is along x_B; the 3.6 m/s east wind is transverse to it
+    // and deflects it by about c v² = 0.016 · 3.6² ≈ 0.2 rad.
+    let th = s.whisker_readings()[1].theta.norm();
+    assert!(th > 0.12 && th < 0.3, "front whisker deflection {th}");
+}
