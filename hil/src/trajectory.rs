@@ -574,7 +574,8 @@ impl JoystickRun {
         );
         let d = goal - self.p;
         let dh = Vector3::new(d.x, d.y, 0.0);
-        let speed = s.max_speed * self.rng.uniform_in(0.15, 1.0).sqrt();
+        // About a quarter of the stick deflections are full ones.
+        let speed = s.max_speed * self.rng.uniform_in(0.3, 1.2).min(1.0);
         let vh = if dh.norm() > 1e-6 {
             dh.normalize() * speed
         } else {

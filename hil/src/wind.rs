@@ -146,9 +146,20 @@ pub struct BlowerSpec {
     /// Spin-up/down time constant [s].
     #[serde(default = "default_spinup")]
     pub spinup: f64,
+    /// Jet turbulence: σ of the velocity fluctuation per axis as a fraction of the local
+    /// mean jet speed [-] (≈ 0.1–0.25 in a real jet). Default 0.
+    #[serde(default)]
+    pub turbulence_intensity: f64,
+    /// Correlation time of the jet turbulence [s]. Default 0.2.
+    #[serde(default = "default_jet_tau")]
+    pub turbulence_time: f64,
     /// On/off schedule (empty: always on).
     #[serde(default)]
     pub on: Schedule,
+}
+
+fn default_jet_tau() -> f64 {
+    0.2
 }
 
 impl BlowerSpec {
@@ -364,6 +375,8 @@ fn gust_level(g: &GustSpec, t: f64) -> f64 {
 pub struct WindField {
     sources: Vec<WindSource>,
     dryden: Vec<(usize, Dryden)>,
+    /// Per source: unit-variance Gauss–Markov fluctuation of a turbulent jet, and its stream.
+    jet: Vec<Option<(Vector3<f64>, SimRng)>>,
     /// Longitudinal axis of the turbulence (unit, horizontal).
     u_axis: Vector3<f64>,
 }
@@ -389,9 +402,21 @@ impl WindField {
         } else {
             Vector3::x()
         };
+        let jet = sources
+            .iter()
+            .enumerate()
+            .map(|(i, s)| match s {
+                WindSource::Blower(b) if b.turbulence_intensity > 0.0 => {
+                    let mut rng = SimRng::stream(seed, &format!("jet{i}"));
+                    Some((rng.gaussian3(), rng))
+                }
+                _ => None,
+            })
+            .collect();
         Self {
             sources: sources.to_vec(),
             dryden,
+            jet,
             u_axis,
         }
     }
@@ -405,6 +430,12 @@ impl WindField {
     pub fn advance(&mut self, dt: f64, airspeed: f64) {
         for (_, d) in &mut self.dryden {
             d.advance(dt, airspeed);
+        }
+        for (s, j) in self.sources.iter().zip(self.jet.iter_mut()) {
+            if let (WindSource::Blower(b), Some((x, rng))) = (s, j) {
+                let a = (-dt / b.turbulence_time).exp();
+                *x = *x * a + rng.gaussian3() * (1.0 - a * a).sqrt();
+            }
         }
     }
 
@@ -429,7 +460,7 @@ impl WindField {
     /// value of the last [`advance`](Self::advance) (uniform across the vehicle).
     pub fn velocity_w(&self, p_w: &Vector3<f64>, t: f64) -> Vector3<f64> {
         let mut v = self.turbulence_w(t);
-        for s in &self.sources {
+        for (s, jet) in self.sources.iter().zip(&self.jet) {
             match s {
                 WindSource::Constant(c) => {
                     v += Vector3::from(c.velocity_ned) * schedule_level(&c.on, t, 0.0)
@@ -438,7 +469,11 @@ impl WindField {
                 WindSource::Blower(b) => {
                     let level = schedule_level(&b.on, t, b.spinup);
                     if level > 0.0 {
-                        v += b.jet_velocity(p_w) * level;
+                        let mean = b.jet_velocity(p_w) * level;
+                        v += mean;
+                        if let Some((x, _)) = jet {
+                            v += x * (b.turbulence_intensity * mean.norm());
+                        }
                     }
                 }
                 WindSource::Dryden(_) => {}
@@ -517,6 +552,8 @@ mod tests {
             decay: 6.0,
             spread: 0.1,
             spinup: 0.3,
+            turbulence_intensity: 0.0,
+            turbulence_time: 0.2,
             on: vec![[10.0, 20.0]],
         }
     }
@@ -550,6 +587,27 @@ mod tests {
         assert!((field.velocity_w(&p, 13.0).norm() - 6.0).abs() < 1e-3);
         assert!(field.velocity_w(&p, 10.3).norm() > 3.0 && field.velocity_w(&p, 10.3).norm() < 4.5);
         assert!(field.velocity_w(&p, 23.0).norm() < 1e-3);
+    }
+
+    #[test]
+    fn turbulent_jet_fluctuates_with_stated_intensity() {
+        let mut b = blower();
+        b.turbulence_intensity = 0.15;
+        b.on = vec![];
+        let mut field = WindField::new(&[WindSource::Blower(b)], 8);
+        let p = Vector3::new(0.0, 0.0, -1.5); // 6 m/s mean
+        let n = 100_000;
+        let (mut s1, mut s2) = (Vector3::zeros(), Vector3::zeros());
+        for _ in 0..n {
+            field.advance(0.01, 0.0);
+            let d = field.velocity_w(&p, 5.0) - Vector3::new(6.0, 0.0, 0.0);
+            s1 += d;
+            s2 += d.component_mul(&d);
+        }
+        for k in 0..3 {
+            let sd = (s2[k] / n as f64 - (s1[k] / n as f64).powi(2)).sqrt();
+            assert!((sd / 0.9 - 1.0).abs() < 0.1, "axis {k}: σ {sd}, want 0.9");
+        }
     }
 
     #[test]

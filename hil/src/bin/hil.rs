@@ -1,0 +1,204 @@
+//! The `hil` command line: fly a scenario of the simulated world.
+//!
+//! ```text
+//! hil fly SCENARIO [--seed N]
+//! ```
+//!
+//! Fast mode: the world is stepped as fast as the CPU allows and a per-phase summary of the
+//! truth is printed.
+
+use anyhow::{bail, Context};
+use hil::scenario::Scenario;
+use hil::sim::{Sim, StepOutput};
+use hil::trajectory::Phase;
+
+const USAGE: &str = "usage: hil fly SCENARIO [--seed N]";
+
+/// Parsed command line of `hil fly`.
+#[derive(Debug, PartialEq)]
+struct FlyArgs {
+    scenario: String,
+    seed: Option<u64>,
+}
+
+fn parse_fly(args: &[String]) -> anyhow::Result<FlyArgs> {
+    let mut scenario = None;
+    let mut seed = None;
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--seed" => {
+                let v = it.next().context("--seed needs a value")?;
+                seed = Some(
+                    v.parse::<u64>()
+                        .with_context(|| format!("--seed: `{v}` is not a non-negative integer"))?,
+                );
+            }
+            s if s.starts_with("--") => bail!("unknown option `{s}`\n{USAGE}"),
+            s => {
+                if scenario.replace(s.to_string()).is_some() {
+                    bail!("more than one scenario given\n{USAGE}");
+                }
+            }
+        }
+    }
+    Ok(FlyArgs {
+        scenario: scenario.context(USAGE)?,
+        seed,
+    })
+}
+
+#[derive(Default)]
+struct PhaseStats {
+    start: f64,
+    end: f64,
+    max_speed: f64,
+    max_tilt_deg: f64,
+    max_wind: f64,
+    max_drag: f64,
+    max_touch: f64,
+    max_track_err: f64,
+}
+
+fn phase_name(p: Phase) -> String {
+    match p {
+        Phase::Idle => "idle".into(),
+        Phase::Takeoff => "take-off".into(),
+        Phase::Transit(i) => format!("transit to {i}"),
+        Phase::Execute(i) => format!("execute {i}"),
+        Phase::Return => "return".into(),
+        Phase::Land => "land".into(),
+        Phase::Landed => "landed".into(),
+    }
+}
+
+fn fly(a: &FlyArgs) -> anyhow::Result<()> {
+    let loaded = Scenario::load(&a.scenario)?;
+    let mut sim = Sim::new(&loaded.scenario, &loaded.vehicle, a.seed)?;
+    println!(
+        "{}: {} (vehicle {}, seed {})",
+        loaded.file.display(),
+        loaded.scenario.name,
+        loaded.vehicle_file.display(),
+        sim.seed()
+    );
+    let wall = std::time::Instant::now();
+    let mut phases: Vec<(Phase, PhaseStats)> = Vec::new();
+    let (mut n_imu, mut n_odo, mut n_whisker) = (0u64, 0u64, 0u64);
+    while !sim.finished() {
+        let o: StepOutput = sim.step();
+        n_imu += o.imu.is_some() as u64;
+        n_odo += o.odometry.is_some() as u64;
+        n_whisker += o.whiskers_due as u64;
+        let tr = &o.truth;
+        if phases.last().map(|(p, _)| *p) != Some(tr.phase) {
+            phases.push((
+                tr.phase,
+                PhaseStats {
+                    start: tr.t,
+                    ..PhaseStats::default()
+                },
+            ));
+        }
+        let s = &mut phases.last_mut().expect("pushed").1;
+        s.end = tr.t;
+        s.max_speed = s.max_speed.max(tr.v_w.norm());
+        let z_b = tr.q_bw * nalgebra::Vector3::z();
+        s.max_tilt_deg = s
+            .max_tilt_deg
+            .max(z_b.z.clamp(-1.0, 1.0).acos().to_degrees());
+        s.max_wind = s.max_wind.max(tr.v_wind_w.norm());
+        s.max_drag = s.max_drag.max(tr.f_drag_w.norm());
+        s.max_touch = s.max_touch.max(tr.f_touch_w.norm());
+        s.max_track_err = s.max_track_err.max((tr.p_w - tr.reference.p_w).norm());
+    }
+    let secs = wall.elapsed().as_secs_f64();
+    println!(
+        "{:<14} {:>8} {:>8} {:>9} {:>8} {:>8} {:>8} {:>8} {:>9}",
+        "phase",
+        "start s",
+        "end s",
+        "max v m/s",
+        "tilt deg",
+        "wind m/s",
+        "drag N",
+        "touch N",
+        "track m"
+    );
+    for (p, s) in &phases {
+        println!(
+            "{:<14} {:>8.2} {:>8.2} {:>9.2} {:>8.1} {:>8.2} {:>8.2} {:>8.2} {:>9.3}",
+            phase_name(*p),
+            s.start,
+            s.end,
+            s.max_speed,
+            s.max_tilt_deg,
+            s.max_wind,
+            s.max_drag,
+            s.max_touch,
+            s.max_track_err
+        );
+    }
+    let t = sim.truth();
+    println!(
+        "simulated {:.1} s in {:.2} s ({:.0}x real time); {} IMU, {} odometry, {} whisker samples; ended {} at ({:.3}, {:.3}, {:.3}) m",
+        sim.time(),
+        secs,
+        sim.time() / secs.max(1e-9),
+        n_imu,
+        n_odo,
+        n_whisker,
+        phase_name(t.phase),
+        t.p_w.x,
+        t.p_w.y,
+        t.p_w.z
+    );
+    Ok(())
+}
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    match args.first().map(String::as_str) {
+        Some("fly") => fly(&parse_fly(&args[1..])?),
+        _ => bail!("{USAGE}"),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn v(s: &[&str]) -> Vec<String> {
+        s.iter().map(|x| x.to_string()).collect()
+    }
+
+    #[test]
+    fn cli_parsing_table() {
+        let ok = [
+            (vec!["a.toml"], ("a.toml", None)),
+            (vec!["a.toml", "--seed", "7"], ("a.toml", Some(7))),
+            (vec!["--seed", "0", "b.toml"], ("b.toml", Some(0))),
+        ];
+        for (args, (sc, seed)) in ok {
+            let p = parse_fly(&v(&args)).unwrap();
+            assert_eq!(
+                p,
+                FlyArgs {
+                    scenario: sc.into(),
+                    seed
+                }
+            );
+        }
+        let bad = [
+            (vec![], "usage"),
+            (vec!["a.toml", "--seed"], "--seed needs a value"),
+            (vec!["a.toml", "--seed", "-3"], "not a non-negative integer"),
+            (vec!["a.toml", "--sed", "3"], "unknown option `--sed`"),
+            (vec!["a.toml", "b.toml"], "more than one scenario"),
+        ];
+        for (args, msg) in bad {
+            let e = parse_fly(&v(&args)).unwrap_err().to_string();
+            assert!(e.contains(msg), "{args:?}: {e}");
+        }
+    }
+}
