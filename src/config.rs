@@ -58,6 +58,9 @@ pub struct Config {
     pub whiskers: Vec<WhiskerConfig>,
     /// Filter tuning.
     pub filter: FilterConfig,
+    /// Whisker sensor sampling and processing (optional; documented defaults).
+    #[serde(default)]
+    pub sensors: crate::sensor::settings::SensorsConfig,
 }
 
 /// Rigid-body parameters of the vehicle (`eq:mav_dynamic_model`).
@@ -428,6 +431,7 @@ impl Config {
         if !(f.gate_probability > 0.0 && f.gate_probability < 1.0) {
             return v.fail("filter.gate_probability", "must be within (0, 1)");
         }
+        self.sensors.validate(file)?;
         Ok(())
     }
 

@@ -5,4 +5,5 @@
 pub mod bus;
 pub mod linux;
 pub mod mlx90393;
+pub mod settings;
 pub mod tca9548a;
