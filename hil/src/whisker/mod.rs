@@ -274,6 +274,9 @@ impl WhiskerArray {
                 stiffness,
                 damping: 2.0 * zeta * (stiffness * inertia).sqrt(),
                 rest,
+                max_tilt: params.max_tilt_rad,
+                stop_stiffness: 200.0 * stiffness,
+                stop_damping: 2.0 * 0.5 * (200.0 * stiffness * inertia).sqrt(),
             };
             let aero = FinAero {
                 k_transverse: k0,
@@ -374,10 +377,20 @@ impl WhiskerArray {
         p_w: &Vector3<f64>,
         q_wb: &UnitQuaternion<f64>,
     ) -> Vec<Vector3<f64>> {
-        self.sensors
-            .iter()
-            .map(|s| p_w + q_wb * s.r_fins_b)
-            .collect()
+        let mut out = Vec::with_capacity(self.sensors.len());
+        self.sensor_positions_w_into(p_w, q_wb, &mut out);
+        out
+    }
+
+    /// [`Self::sensor_positions_w`] into a reused buffer (cleared first).
+    pub fn sensor_positions_w_into(
+        &self,
+        p_w: &Vector3<f64>,
+        q_wb: &UnitQuaternion<f64>,
+        out: &mut Vec<Vector3<f64>>,
+    ) {
+        out.clear();
+        out.extend(self.sensors.iter().map(|s| p_w + q_wb * s.r_fins_b));
     }
 
     /// The propeller wash at each sensor's fins in body FRD [m/s] for the rotor thrusts
@@ -473,7 +486,16 @@ impl WhiskerArray {
         for i in 0..self.sensors.len() {
             let (forcing, v_air_s, v_air_no_wash_s) = self.forcing(i, inputs);
             let s = &self.sensors[i];
-            let h_max = 1.0 / (20.0 * s.omega_n());
+            // Sub-step for the spring (and the stiffer stop) and for the fins'
+            // aerodynamic damping rate 2 K |u| l² / I, whichever is faster.
+            let aero_rate = 2.0
+                * s.aero.k_transverse
+                * (1.0 + s.aero.anisotropy.abs())
+                * forcing.u_rest_s.norm()
+                * s.mech.length
+                * s.mech.length
+                / s.mech.inertia;
+            let h_max = (1.0 / (20.0 * s.omega_n())).min(0.25 / aero_rate.max(1e-9));
             let n = (dt / h_max).ceil().max(1.0) as usize;
             let h = dt / n as f64;
             let mut st = self.states[i];
@@ -510,10 +532,17 @@ impl WhiskerArray {
                 theta: s.mech.rest,
                 theta_dot: Vector2::zeros(),
             };
-            // Fixed point θ = θ0 + τ_xy(θ)/k: a contraction while dτ/dθ < k.
-            for _ in 0..200 {
+            // Relaxation θ ← θ + (τ_xy(θ) + τ_elastic(θ)) / k_eff with the local elastic
+            // stiffness: a contraction while dτ/dθ < k (the stop only slows it).
+            for _ in 0..5000 {
                 let tau = physics::external_torque_s(&st, &s.mech, &s.aero, &forcing);
-                let next = s.mech.rest + Vector2::new(tau.x, tau.y) / s.mech.stiffness;
+                let k_eff = if st.theta.norm() > s.mech.max_tilt {
+                    s.mech.stiffness + s.mech.stop_stiffness
+                } else {
+                    s.mech.stiffness
+                };
+                let residual = Vector2::new(tau.x, tau.y) + s.mech.elastic_torque(&st.theta);
+                let next = st.theta + residual / k_eff;
                 let done = (next - st.theta).norm() < 1e-13;
                 st.theta = if next.iter().all(|x| x.is_finite()) {
                     next

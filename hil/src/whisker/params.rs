@@ -41,6 +41,10 @@ pub struct WhiskerTruthParams {
     /// the drag law: ζ_aero ≈ c_i |v| l ω_n, ≈ 0.6 at 4 m/s). Default 0.12 (ASSUMED),
     /// range 0–2.
     pub damping_ratio: f64,
+    /// Tilt at which the rod touches the sensor's enclosure [rad]; beyond it a stop
+    /// 200 times stiffer than the spring (damping ratio 0.5) holds it. Default 0.8
+    /// (ASSUMED), range 0.1–1.5.
+    pub max_tilt_rad: f64,
     /// Relative drag anisotropy a of the eight fins: K(ψ) = K0 (1 + a cos 8(ψ − ψ0)), so
     /// airflow aligned with a fin deflects the rod by a factor (1 + a)/(1 − a) more than
     /// the most misaligned direction (`fig:octaflower_comparison`). The paper does not
@@ -52,7 +56,8 @@ pub struct WhiskerTruthParams {
     /// Axial drag coefficient as a fraction of the transverse one [-] (the paper's
     /// a_z ≈ 0). Default 0.05, range 0–1.
     pub axial_drag_ratio: f64,
-    /// Magnet dipole moment |m| [A m²]. Default 4e-3 (≈ 8.8 mT at the chip at rest).
+    /// Magnet dipole moment |m| [A m²]. Default 2e-3 (≈ 4.4 mT at the chip at rest,
+    /// within the MLX90393's z range even at its highest gain).
     pub magnet_moment: f64,
     /// Pivot to magnet centre e [m]. Default 1.5e-3.
     pub magnet_pivot_offset: f64,
@@ -99,10 +104,11 @@ impl Default for WhiskerTruthParams {
             natural_frequency_hz: 20.0,
             spring_stiffness: None,
             damping_ratio: 0.12,
+            max_tilt_rad: 0.8,
             fin_anisotropy: 0.02,
             fin_azimuth_rad: 0.0,
             axial_drag_ratio: 0.05,
-            magnet_moment: 4e-3,
+            magnet_moment: 2e-3,
             magnet_pivot_offset: 1.5e-3,
             magnet_chip_distance: 4.5e-3,
             earth_field_ned_ut: [19.6, -4.9, 47.6],
@@ -205,6 +211,7 @@ impl WhiskerTruthParams {
             positive("spring_stiffness", k)?;
         }
         within("damping_ratio", self.damping_ratio, 0.0, 2.0)?;
+        within("max_tilt_rad", self.max_tilt_rad, 0.1, 1.5)?;
         within("fin_anisotropy", self.fin_anisotropy, -0.3, 0.3)?;
         check(
             "fin_azimuth_rad",

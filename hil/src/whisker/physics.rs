@@ -110,6 +110,37 @@ pub struct RodMechanics {
     pub damping: f64,
     /// Spring rest deflection θ0 (mounting offset of the rod) [rad].
     pub rest: Vector2<f64>,
+    /// Tilt |θ| at which the rod touches the enclosure [rad].
+    pub max_tilt: f64,
+    /// Stiffness of the enclosure stop beyond `max_tilt` [N m/rad].
+    pub stop_stiffness: f64,
+    /// Damping of the stop while in contact [N m s/rad].
+    pub stop_damping: f64,
+}
+
+impl RodMechanics {
+    /// Elastic torque (x, y) in S [N m]: the spring toward θ0 and, beyond `max_tilt`,
+    /// the enclosure stop pushing the rod back (no damping).
+    pub fn elastic_torque(&self, theta: &Vector2<f64>) -> Vector2<f64> {
+        let mut tau = -(theta - self.rest) * self.stiffness;
+        let t = theta.norm();
+        if t > self.max_tilt {
+            tau -= theta * (self.stop_stiffness * (t - self.max_tilt) / t);
+        }
+        tau
+    }
+
+    /// Damping torque (x, y) in S [N m]: structural, plus the stop's while in contact
+    /// (acting on the radial rate only).
+    pub fn damping_torque(&self, theta: &Vector2<f64>, theta_dot: &Vector2<f64>) -> Vector2<f64> {
+        let mut tau = -theta_dot * self.damping;
+        let t = theta.norm();
+        if t > self.max_tilt {
+            let n = theta / t;
+            tau -= n * (self.stop_damping * n.dot(theta_dot));
+        }
+        tau
+    }
 }
 
 /// Per-step environment of one rod in S, held constant over a step (zero-order hold).
@@ -170,7 +201,8 @@ pub fn external_torque_s(
     tau_drag + tau_mass - i_alpha + gyro
 }
 
-/// Time derivative of the rod state: I θ̈ = τ_xy − k (θ − θ0) − c θ̇.
+/// Time derivative of the rod state: I θ̈ = τ_xy − k (θ − θ0) − c θ̇ (+ the enclosure
+/// stop beyond `max_tilt`).
 ///
 /// The rod is a damped second-order system in each deflection axis; the coupling between
 /// the axes and the non-linearity come from [`external_torque_s`].
@@ -182,9 +214,10 @@ pub fn rod_derivative(
 ) -> RodState {
     let tau = external_torque_s(state, mech, aero, forcing);
     let tau_xy = Vector2::new(tau.x, tau.y);
-    let acc =
-        (tau_xy - (state.theta - mech.rest) * mech.stiffness - state.theta_dot * mech.damping)
-            / mech.inertia;
+    let acc = (tau_xy
+        + mech.elastic_torque(&state.theta)
+        + mech.damping_torque(&state.theta, &state.theta_dot))
+        / mech.inertia;
     RodState {
         theta: state.theta_dot,
         theta_dot: acc,

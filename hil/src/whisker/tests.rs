@@ -194,7 +194,7 @@ fn dipole_read_out_recovers_the_rod_angles_to_first_order() {
         let b0 = r_sc.inverse() * m.field_s(&Vector2::zeros());
         assert!(b0.x.abs() < 1e-15 && b0.y.abs() < 1e-15);
         assert!(
-            b0.z * polarity > 5e-3 && b0.z * polarity < 20e-3,
+            b0.z * polarity > 2e-3 && b0.z * polarity < 7.9e-3,
             "{b0:?} T"
         );
         // First order: the Jacobian of the read-out at 0 is the identity.
@@ -330,10 +330,10 @@ fn step_response_has_the_configured_frequency_and_damping() {
         };
         let mut arr = WhiskerArray::new(&cfg, &p, 1).unwrap();
         let mut w = World::still(arr.len());
-        // Held at 3 mrad by the airflow, then the airflow stops (a step in the input).
+        // Held at 1 mrad by the airflow, then the airflow stops (a step in the input).
         // Small, because the fins' own aerodynamic damping grows with the tip speed
-        // (≈ 0.3 ζ at 0.05 rad, ≈ 2 % of ζ at 3 mrad): ζ is the structural value.
-        let v = (0.003 / cfg.whiskers[1].coeff).sqrt();
+        // (≈ 0.3 ζ at 0.05 rad, < 1 % of ζ at 1 mrad): ζ is the structural value.
+        let v = (0.001 / cfg.whiskers[1].coeff).sqrt();
         w.wind[1] = wind_for(&arr, 1, Vector3::x() * v);
         arr.settle(&w.inputs()).unwrap();
         w.wind[1] = Vector3::zeros();
@@ -341,7 +341,7 @@ fn step_response_has_the_configured_frequency_and_damping() {
         let xs: Vec<f64> = (0..600)
             .map(|_| arr.step(dt, &w.inputs()).unwrap()[1].theta.y)
             .collect();
-        assert!((xs[0] - 0.003).abs() < 0.001);
+        assert!((xs[0] - 0.001).abs() < 3e-4);
         let (wn, z) = measure_oscillation(&xs, dt);
         let wn_cfg = 2.0 * PI * f_n;
         assert!(
@@ -711,4 +711,83 @@ fn truth_parameters_parse_with_unknown_keys_rejected() {
         WhiskerArray::new(&config(), &p, 1),
         Err(WhiskerError::Param { .. })
     ));
+}
+
+/// The rod's inertia, first mass moment and spring stiffness from the parameters,
+/// computed here independently of the code: (I, m s, k).
+fn rod_numbers(p: &WhiskerTruthParams) -> (f64, f64, f64) {
+    let l = p.rod_length;
+    let e = p.magnet_pivot_offset;
+    let inertia =
+        p.fin_mass * l * l + p.fin_inertia + p.rod_mass * l * l / 3.0 + p.magnet_mass * e * e;
+    let ms = p.fin_mass * l + p.rod_mass * l / 2.0 - p.magnet_mass * e;
+    let k = inertia * (2.0 * PI * p.natural_frequency_hz).powi(2);
+    (inertia, ms, k)
+}
+
+#[test]
+fn angular_acceleration_loads_the_rod() {
+    // Top sensor: pivot r = (0, 0, −0.12) m in FRD, x_S = x_B, y_S = −y_B, z_S = −z_B.
+    // Pitch acceleration α_b = (0, A, 0): α_S = (0, −A, 0), and the pivot accelerates by
+    // α × r = (−0.12 A, 0, 0). Static balance about y_S:
+    //   k θy = −I α_S,y + m s (z × (−a_pivot))_y = A (I + 0.12 m s).
+    let cfg = config();
+    let p = clean();
+    let (inertia, ms, k) = rod_numbers(&p);
+    let a = 50.0;
+    let mut arr = WhiskerArray::new(&cfg, &p, 1).unwrap();
+    let mut w = World::still(arr.len());
+    w.omega_dot_b = Vector3::new(0.0, a, 0.0);
+    let th = arr.settle(&w.inputs()).unwrap()[0].theta;
+    let expect = a * (inertia + 0.12 * ms) / k;
+    assert!(expect > 5e-3, "{expect}");
+    assert!(
+        (th.y - expect).abs() < 2e-3 * expect,
+        "{} vs {expect}",
+        th.y
+    );
+    assert!(th.x.abs() < 1e-12);
+    // The dynamics reach the same angle.
+    let dyn_th = run(&mut WhiskerArray::new(&cfg, &p, 1).unwrap(), &w, 1.0)[0].theta;
+    assert!((dyn_th - th).norm() < 1e-8);
+}
+
+#[test]
+fn strong_airflow_tilts_the_rod_by_the_exact_geometry_and_the_stop_holds_it() {
+    let cfg = config();
+    let p = WhiskerTruthParams {
+        fin_anisotropy: 0.0,
+        ..clean()
+    };
+    let c = cfg.whiskers[0].coeff;
+    // Below the stop: k θ = l K v² cos θ, i.e. θ = c v² cos θ, far from the small-angle
+    // c v² (6 m/s: c v² = 0.72 rad, the tilted rod settles at ≈ 0.56 rad).
+    let v = 6.0;
+    let mut arr = WhiskerArray::new(&cfg, &p, 1).unwrap();
+    let mut w = World::still(arr.len());
+    w.wind[0] = wind_for(&arr, 0, Vector3::x() * v);
+    let th = run(&mut arr, &w, 1.0)[0].theta.y;
+    let mut exact = c * v * v;
+    for _ in 0..200 {
+        exact = 0.5 * exact + 0.5 * c * v * v * exact.cos();
+    }
+    assert!(exact < p.max_tilt_rad && exact < 0.9 * c * v * v);
+    assert!((th - exact).abs() < 1e-6, "{th} vs {exact}");
+    // The read-out (eq:from_b_to_theta on the dipole field) stays finite and close.
+    let b = arr.last()[0].b_chip_clean_ut;
+    let read = physics::theta_from_field(&b, 1.0);
+    assert!((read.y - th).abs() < 0.08 * th, "{read:?} vs {th}");
+    // Far beyond: 25 m/s would tilt it ≈ 1.5 rad; the enclosure stops it near 0.8 rad,
+    // the integration stays stable (aerodynamic sub-stepping) and finite.
+    let mut arr = WhiskerArray::new(&cfg, &p, 1).unwrap();
+    w.wind[0] = wind_for(&arr, 0, Vector3::x() * 25.0);
+    let out = run(&mut arr, &w, 0.5);
+    let t = out[0].theta.norm();
+    assert!(t > p.max_tilt_rad && t < p.max_tilt_rad + 0.1, "{t}");
+    assert!(out[0].b_chip_ut.iter().all(|x| x.is_finite()));
+    let settled = arr.settle(&w.inputs()).unwrap()[0].theta.norm();
+    assert!(
+        (settled - t).abs() < 1e-4,
+        "settle {settled} vs dynamics {t}"
+    );
 }
