@@ -260,6 +260,10 @@ pub struct FilterConfig {
     /// chi-square probability (e.g. 0.9999).
     #[serde(default = "default_gate_probability")]
     pub gate_probability: f64,
+    /// Time after the last fused whisker or airflow update during which wind and touch
+    /// are reported as separable [s] (default 1.0).
+    #[serde(default = "default_separable_timeout")]
+    pub separable_timeout: f64,
     /// Unscented transform spread α.
     #[serde(default = "default_ut_alpha")]
     pub ut_alpha: f64,
@@ -273,6 +277,9 @@ pub struct FilterConfig {
 
 fn default_gate_probability() -> f64 {
     0.9999
+}
+fn default_separable_timeout() -> f64 {
+    1.0
 }
 fn default_ut_alpha() -> f64 {
     0.5
@@ -423,6 +430,7 @@ impl Config {
             ("filter.p0_f_touch", f.p0_f_touch),
             ("filter.p0_v_wind", f.p0_v_wind),
             ("filter.ut_alpha", f.ut_alpha),
+            ("filter.separable_timeout", f.separable_timeout),
         ] {
             v.positive(key, x)?;
         }
@@ -688,6 +696,16 @@ mod tests {
             invalid_key(with("r_theta = ", "r_theta = 0.0 #")),
             "filter.r_theta"
         );
+    }
+
+    #[test]
+    fn separable_timeout_must_be_positive() {
+        assert_eq!(
+            invalid_key(with("separable_timeout = 1.0", "separable_timeout = -1.0")),
+            "filter.separable_timeout"
+        );
+        let c = Config::from_toml_str(SHIPPED, "hexarotor.toml").unwrap();
+        assert_eq!(c.filter.separable_timeout, 1.0);
     }
 
     #[test]

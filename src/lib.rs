@@ -7,3 +7,5 @@
 
 pub mod config;
 pub mod sensor;
+pub mod estimator;
+pub mod model;

@@ -1,0 +1,457 @@
+//! The wind–force UKF: construction, time handling, USQUE-style prediction and the
+//! generic unscented measurement update shared by the aiding sources
+//! ([`super::odometry`], [`super::whiskers`], [`super::airflow`]).
+
+use super::chi2::chi_square_quantile;
+use super::propagate::{ProcessModel, MAX_SUBSTEP_US};
+use super::state::{
+    initial_variance, process_noise_density, Covariance, ErrorVector, State, N_ERR, N_SIGMA,
+};
+use super::types::*;
+use super::ut::{sigma_offset, UtWeights};
+use crate::config::Config;
+use crate::model::{ControlInput, DragModel, RigidBody, RotorModel, WhiskerGeometry};
+use nalgebra::{SMatrix, SVector, Vector3};
+
+/// Longest interval one prediction integrates [µs]; longer gaps need re-initialization.
+pub const MAX_PREDICT_US: u64 = 1_000_000;
+
+/// Which aiding source an update belongs to (for counters and error stages).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Source {
+    Odometry,
+    Whiskers,
+    Airflow,
+}
+
+impl Source {
+    pub(crate) fn name(self) -> &'static str {
+        match self {
+            Source::Odometry => "odometry",
+            Source::Whiskers => "whiskers",
+            Source::Airflow => "airflow",
+        }
+    }
+}
+
+/// The model-based wind, drag and interaction-force filter of the paper.
+///
+/// State `eq:ukf_state` (19 values, 18-dimensional error state, USQUE attitude), driven by
+/// (f_cmd, τ_cmd), fusing odometry, whisker angles and body airflow at arbitrary times.
+/// No heap allocation after construction.
+#[derive(Debug, Clone)]
+pub struct WindForceFilter {
+    pub(crate) process: ProcessModel,
+    pub(crate) drag: DragModel,
+    pub(crate) rotors: RotorModel,
+    pub(crate) whiskers: [WhiskerGeometry; MAX_WHISKERS],
+    pub(crate) n_whiskers: usize,
+    pub(crate) weights: UtWeights,
+    pub(crate) weights9: UtWeights,
+    q_density: ErrorVector,
+    p0: ErrorVector,
+    pub(crate) r_odometry: SVector<f64, 12>,
+    pub(crate) r_theta_var: f64,
+    pub(crate) r_airflow_var: Vector3<f64>,
+    /// Gate thresholds by measurement dimension (index = dimension).
+    gate: [f64; 2 * MAX_WHISKERS + 1],
+    separable_timeout_us: u64,
+
+    pub(crate) status: FilterStatus,
+    pub(crate) t_us: u64,
+    pub(crate) x: State,
+    pub(crate) p: Covariance,
+    last_u: ControlInput,
+    pub(crate) last_separating_fusion_us: Option<u64>,
+    pub(crate) counters: Counters,
+    sigma: [State; N_SIGMA],
+}
+
+impl WindForceFilter {
+    /// Builds the filter from a validated configuration. The filter starts
+    /// [`FilterStatus::Uninitialized`]; the first odometry sample (or [`Self::initialize`])
+    /// starts it.
+    pub fn new(cfg: &Config) -> Result<Self, EstimatorError> {
+        let f = &cfg.filter;
+        if cfg.whiskers.len() > MAX_WHISKERS {
+            return Err(EstimatorError::Config("more whiskers than MAX_WHISKERS"));
+        }
+        let weights = UtWeights::new(N_ERR, f.ut_alpha, f.ut_beta, f.ut_kappa)
+            .map_err(|_| EstimatorError::Config("ut_alpha/ut_kappa give no valid sigma spread for n = 18"))?;
+        let weights9 = UtWeights::new(9, f.ut_alpha, f.ut_beta, f.ut_kappa)
+            .map_err(|_| EstimatorError::Config("ut_alpha/ut_kappa give no valid sigma spread for n = 9"))?;
+        let mut whiskers = [WhiskerGeometry {
+            r_s_b: Vector3::zeros(),
+            r_bs: nalgebra::Matrix3::identity(),
+            coeff: 0.0,
+            magnet: crate::config::MagnetPolarity::NorthUp,
+        }; MAX_WHISKERS];
+        for (i, w) in cfg.whiskers.iter().enumerate() {
+            whiskers[i] = WhiskerGeometry::from_config(w)
+                .ok_or(EstimatorError::Config("invalid whisker rotation"))?;
+        }
+        let mut gate = [f64::INFINITY; 2 * MAX_WHISKERS + 1];
+        for (dim, g) in gate.iter_mut().enumerate().skip(1) {
+            *g = chi_square_quantile(f.gate_probability, dim as u32)
+                .ok_or(EstimatorError::Config("gate_probability must be within (0, 1)"))?;
+        }
+        let mut r_odometry = SVector::<f64, 12>::zeros();
+        for k in 0..3 {
+            r_odometry[k] = f.r_position.powi(2);
+            r_odometry[3 + k] = f.r_attitude.powi(2);
+            r_odometry[6 + k] = f.r_velocity.powi(2);
+            r_odometry[9 + k] = f.r_omega.powi(2);
+        }
+        Ok(Self {
+            process: ProcessModel {
+                body: RigidBody::from_config(cfg),
+                drag: DragModel::from_config(cfg),
+            },
+            drag: DragModel::from_config(cfg),
+            rotors: RotorModel::from_config(cfg)?,
+            whiskers,
+            n_whiskers: cfg.whiskers.len(),
+            weights,
+            weights9,
+            q_density: process_noise_density(f),
+            p0: initial_variance(f),
+            r_odometry,
+            r_theta_var: f.r_theta.powi(2),
+            r_airflow_var: Vector3::from(f.r_airflow).map(|s| s * s),
+            gate,
+            separable_timeout_us: (f.separable_timeout * 1e6).round() as u64,
+            status: FilterStatus::Uninitialized,
+            t_us: 0,
+            x: State::default(),
+            p: Covariance::identity(),
+            last_u: ControlInput::default(),
+            last_separating_fusion_us: None,
+            counters: Counters::default(),
+            sigma: [State::default(); N_SIGMA],
+        })
+    }
+
+    /// Starts the filter at `t_us` from an odometry sample: kinematics from the sample,
+    /// f_touch = 0, v_wind = 0 (still air, no contact), covariance from the odometry noise
+    /// and `filter.p0_*`. The held control input becomes hover thrust.
+    pub fn initialize(&mut self, t_us: u64, odom: &Odometry) -> Result<(), EstimatorError> {
+        let q = validate_odometry(odom)?;
+        self.x = State {
+            p_w: odom.p_w,
+            q_wb: q,
+            v_w: odom.v_w,
+            omega_b: odom.omega_b,
+            f_touch_w: Vector3::zeros(),
+            v_wind_w: Vector3::zeros(),
+        };
+        self.p = Covariance::from_diagonal(&self.p0);
+        self.t_us = t_us;
+        self.last_u = ControlInput {
+            f_cmd: self.process.body.mass * self.process.body.gravity,
+            tau_cmd_b: Vector3::zeros(),
+        };
+        self.last_separating_fusion_us = None;
+        self.status = FilterStatus::Running;
+        Ok(())
+    }
+
+    /// Forgets the state (keeps the counters): the filter is
+    /// [`FilterStatus::Uninitialized`] until the next odometry sample or
+    /// [`Self::initialize`]. The way out of [`FilterStatus::Diverged`].
+    pub fn reset(&mut self) {
+        self.status = FilterStatus::Uninitialized;
+        self.x = State::default();
+        self.p = Covariance::from_diagonal(&self.p0);
+        self.last_separating_fusion_us = None;
+        self.counters.resets += 1;
+    }
+
+    /// Filter health.
+    pub fn status(&self) -> FilterStatus {
+        self.status
+    }
+
+    /// Time of the state [µs].
+    pub fn time_us(&self) -> u64 {
+        self.t_us
+    }
+
+    /// The current nominal state.
+    pub fn state(&self) -> &State {
+        &self.x
+    }
+
+    /// The current error-state covariance (layout in [`super::state::idx`]).
+    pub fn covariance(&self) -> &Covariance {
+        &self.p
+    }
+
+    /// Accepted/rejected counters.
+    pub fn counters(&self) -> &Counters {
+        &self.counters
+    }
+
+    /// The rotor model of the configuration (PWM/throttle → f_cmd, τ_cmd).
+    pub fn rotor_model(&self) -> &RotorModel {
+        &self.rotors
+    }
+
+    /// The control input held for predictions that updates trigger.
+    pub fn held_control(&self) -> &ControlInput {
+        &self.last_u
+    }
+
+    /// Number of configured whiskers (valid slots of [`WhiskerAngles::theta`]).
+    pub fn whisker_count(&self) -> usize {
+        self.n_whiskers
+    }
+
+    /// Replaces the covariance (e.g. to restore a saved filter). Fails, leaving the filter
+    /// unchanged, if `p` is not symmetric positive definite.
+    pub fn set_covariance(&mut self, p: &Covariance) -> Result<(), EstimatorError> {
+        let asym = (p - p.transpose()).abs().max();
+        if !p.iter().all(|x| x.is_finite())
+            || asym > 1e-9 * p.abs().max().max(1.0)
+            || p.cholesky().is_none()
+        {
+            return Err(EstimatorError::InvalidInput { what: "covariance" });
+        }
+        self.p = *p;
+        Ok(())
+    }
+
+    pub(crate) fn check_running(&self) -> Result<(), EstimatorError> {
+        match self.status {
+            FilterStatus::Running => Ok(()),
+            FilterStatus::Uninitialized => Err(EstimatorError::NotInitialized),
+            FilterStatus::Diverged => Err(EstimatorError::Diverged),
+        }
+    }
+
+    pub(crate) fn source_counters(&mut self, s: Source) -> &mut SourceCounters {
+        match s {
+            Source::Odometry => &mut self.counters.odometry,
+            Source::Whiskers => &mut self.counters.whiskers,
+            Source::Airflow => &mut self.counters.airflow,
+        }
+    }
+
+    /// Marks the filter diverged and returns the error.
+    pub(crate) fn fail(&mut self, e: EstimatorError) -> EstimatorError {
+        self.status = FilterStatus::Diverged;
+        self.counters.numerical_failures += 1;
+        tracing::warn!(error = %e, "wind-force filter diverged");
+        e
+    }
+
+    /// Propagates the filter to `t_us` holding `u` over `[filter time, t_us]`, and keeps
+    /// `u` as the input for predictions that later updates trigger. Equal times only
+    /// replace the held input. Times before the filter's are rejected (counted).
+    pub fn predict_to(&mut self, t_us: u64, u: &ControlInput) -> Result<(), EstimatorError> {
+        if let Err(e) = self.check_running() {
+            self.counters.predictions_rejected += 1;
+            return Err(e);
+        }
+        if !u.is_finite() {
+            self.counters.predictions_rejected += 1;
+            return Err(EstimatorError::InvalidInput {
+                what: "control input",
+            });
+        }
+        self.advance(t_us, u).inspect_err(|_| {
+            self.counters.predictions_rejected += 1;
+        })?;
+        self.last_u = *u;
+        Ok(())
+    }
+
+    /// The daemon's form for actuator messages: predicts to `t_us` with the input held so
+    /// far, then holds `u` from `t_us` on.
+    pub fn apply_control(&mut self, t_us: u64, u: &ControlInput) -> Result<(), EstimatorError> {
+        let held = self.last_u;
+        self.predict_to(t_us, &held)?;
+        self.last_u = *u;
+        Ok(())
+    }
+
+    /// Time checks then the prediction, used by predictions and updates.
+    fn advance(&mut self, t_us: u64, u: &ControlInput) -> Result<(), EstimatorError> {
+        if t_us < self.t_us {
+            return Err(EstimatorError::TimeWentBackwards {
+                t_us,
+                filter_t_us: self.t_us,
+            });
+        }
+        let dt_us = t_us - self.t_us;
+        if dt_us == 0 {
+            return Ok(());
+        }
+        if dt_us > MAX_PREDICT_US {
+            return Err(EstimatorError::GapTooLong {
+                dt_us,
+                max_us: MAX_PREDICT_US,
+            });
+        }
+        self.predict_sigma_points(dt_us, u)
+            .map_err(|e| self.fail(e))?;
+        self.t_us = t_us;
+        self.counters.predictions += 1;
+        Ok(())
+    }
+
+    /// Brings the filter to an update's time (predicting with the held input); rejects and
+    /// counts times before the filter's.
+    pub(crate) fn advance_for_update(
+        &mut self,
+        t_us: u64,
+        source: Source,
+    ) -> Result<(), EstimatorError> {
+        self.check_running()?;
+        if t_us < self.t_us {
+            self.source_counters(source).rejected_time += 1;
+            return Err(EstimatorError::TimeWentBackwards {
+                t_us,
+                filter_t_us: self.t_us,
+            });
+        }
+        let u = self.last_u;
+        self.advance(t_us, &u)
+    }
+
+    /// USQUE prediction: sigma points of the error state around the mean, each propagated
+    /// through the dynamics, attitude errors taken relative to the propagated central point
+    /// as GRP, weighted mean and covariance, plus additive process noise `q² dt`.
+    fn predict_sigma_points(&mut self, dt_us: u64, u: &ControlInput) -> Result<(), EstimatorError> {
+        debug_assert!(dt_us <= MAX_PREDICT_US && MAX_SUBSTEP_US > 0);
+        let chol = self
+            .p
+            .cholesky()
+            .ok_or(EstimatorError::NotPositiveDefinite { stage: "predict" })?;
+        let offsets = chol.l() * self.weights.gamma;
+        for i in 0..N_SIGMA {
+            let chi = self.x.boxplus(&sigma_offset(&offsets, i));
+            self.sigma[i] = self.process.propagate(&chi, u, dt_us);
+        }
+        let center = self.sigma[0];
+        let mut dev = SMatrix::<f64, N_ERR, N_SIGMA>::zeros();
+        let mut mean = ErrorVector::zeros();
+        for i in 1..N_SIGMA {
+            let d = self.sigma[i].boxminus(&center);
+            mean += d * self.weights.wi;
+            dev.set_column(i, &d);
+        }
+        let w = &self.weights;
+        let mut weighted = SMatrix::<f64, N_ERR, N_SIGMA>::zeros();
+        for i in 0..N_SIGMA {
+            let c = dev.column(i) - mean;
+            dev.set_column(i, &c);
+            weighted.set_column(i, &(c * w.wc(i)));
+        }
+        let dt = dt_us as f64 * 1e-6;
+        let mut p = weighted * dev.transpose();
+        for k in 0..N_ERR {
+            p[(k, k)] += self.q_density[k] * dt;
+        }
+        let x = center.boxplus(&mean);
+        if !x.is_finite() || !p.iter().all(|v| v.is_finite()) {
+            return Err(EstimatorError::NonFiniteState { stage: "predict" });
+        }
+        self.p = (p + p.transpose()) * 0.5;
+        self.x = x;
+        Ok(())
+    }
+
+    /// Unscented measurement update with measurement dimension up to `M`; rows `dim..M` of
+    /// `z`, `h` and `r_var` are padding (zeros, variance 1) and decouple exactly.
+    ///
+    /// Sigma points of the error state around the mean, predicted measurements, innovation
+    /// covariance S and cross-covariance, NIS gate with the chi-square threshold of `dim`,
+    /// then `x ⊞ K ν` and `P − K S Kᵀ` (symmetrized).
+    pub(crate) fn ut_update<const M: usize>(
+        &mut self,
+        source: Source,
+        z: &SVector<f64, M>,
+        r_var: &SVector<f64, M>,
+        dim: usize,
+        mut h: impl FnMut(&State) -> SVector<f64, M>,
+    ) -> Result<UpdateOutcome, EstimatorError> {
+        let stage = source.name();
+        let chol = match self.p.cholesky() {
+            Some(c) => c,
+            None => return Err(self.fail(EstimatorError::NotPositiveDefinite { stage })),
+        };
+        let offsets = chol.l() * self.weights.gamma;
+        let w = self.weights;
+        let mut zs = SMatrix::<f64, M, N_SIGMA>::zeros();
+        let mut z_mean = SVector::<f64, M>::zeros();
+        for i in 0..N_SIGMA {
+            let zi = h(&self.x.boxplus(&sigma_offset(&offsets, i)));
+            z_mean += zi * w.wm(i);
+            zs.set_column(i, &zi);
+        }
+        let mut s = SMatrix::<f64, M, M>::from_diagonal(r_var);
+        let mut pxz = SMatrix::<f64, N_ERR, M>::zeros();
+        for i in 0..N_SIGMA {
+            let dz = zs.column(i) - z_mean;
+            s += dz * dz.transpose() * w.wc(i);
+            if i > 0 {
+                pxz += sigma_offset(&offsets, i) * dz.transpose() * w.wc(i);
+            }
+        }
+        let s = (s + s.transpose()) * 0.5;
+        let nu = z - z_mean;
+        let s_chol = match s.cholesky() {
+            Some(c) => c,
+            None => return Err(self.fail(EstimatorError::NotPositiveDefinite { stage })),
+        };
+        let nis = s_chol.solve(&nu).dot(&nu);
+        let threshold = self.gate[dim];
+        if !nis.is_finite() || nis > threshold {
+            self.source_counters(source).rejected_gate += 1;
+            tracing::debug!(source = stage, nis, threshold, "update gated");
+            return Ok(UpdateOutcome::Gated {
+                nis,
+                threshold,
+                dim,
+            });
+        }
+        // Kᵀ = S⁻¹ Pxzᵀ.
+        let kt = s_chol.solve(&pxz.transpose());
+        let dx = kt.tr_mul(&nu);
+        let p = self.p - pxz * kt;
+        let x = self.x.boxplus(&dx);
+        if !x.is_finite() || !p.iter().all(|v| v.is_finite()) {
+            return Err(self.fail(EstimatorError::NonFiniteState { stage }));
+        }
+        self.x = x;
+        self.p = (p + p.transpose()) * 0.5;
+        self.source_counters(source).accepted += 1;
+        Ok(UpdateOutcome::Fused { nis, dim })
+    }
+
+    /// The gate threshold for a measurement dimension.
+    pub fn gate_threshold(&self, dim: usize) -> f64 {
+        self.gate.get(dim).copied().unwrap_or(f64::INFINITY)
+    }
+
+    /// Whether a separating (whisker/airflow) fusion happened within the timeout.
+    pub(crate) fn separable(&self) -> bool {
+        self.last_separating_fusion_us
+            .is_some_and(|t| self.t_us.saturating_sub(t) <= self.separable_timeout_us)
+    }
+}
+
+/// Checks an odometry sample and returns its (renormalized) attitude.
+pub(crate) fn validate_odometry(
+    odom: &Odometry,
+) -> Result<nalgebra::UnitQuaternion<f64>, EstimatorError> {
+    let finite = [&odom.p_w, &odom.v_w, &odom.omega_b]
+        .iter()
+        .all(|v| v.iter().all(|x| x.is_finite()))
+        && odom.q_wb.coords.iter().all(|x| x.is_finite());
+    let n = odom.q_wb.coords.norm();
+    if !finite || (n - 1.0).abs() > 1e-3 {
+        return Err(EstimatorError::InvalidInput { what: "odometry" });
+    }
+    Ok(nalgebra::UnitQuaternion::new_normalize(odom.q_wb.into_inner()))
+}

@@ -1,0 +1,113 @@
+//! The filter output y of the paper: f_touch_w, v_wind_w, v_inf_b, f_drag_w with
+//! covariances, plus the total external force. v_inf_b and the forces get their
+//! covariances through the unscented transform of `eq:rel_airflow_in_body` and
+//! `eq:drag_force` over the relevant 9-dimensional part of the state.
+
+use super::filter::WindForceFilter;
+use super::state::idx;
+use super::types::{Estimate, Estimated3, FilterStatus};
+use super::ut::unscented_transform;
+use crate::model::{relative_airflow_b, DragModel};
+use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
+
+fn sub_covariance<const N: usize>(
+    p: &super::state::Covariance,
+    blocks: [usize; 3],
+) -> SMatrix<f64, 9, 9> {
+    debug_assert_eq!(N, 9);
+    let mut out = SMatrix::<f64, 9, 9>::zeros();
+    for (bi, &a) in blocks.iter().enumerate() {
+        for (bj, &b) in blocks.iter().enumerate() {
+            out.fixed_view_mut::<3, 3>(3 * bi, 3 * bj)
+                .copy_from(&p.fixed_view::<3, 3>(a, b));
+        }
+    }
+    out
+}
+
+fn v3(x: &SVector<f64, 9>, k: usize) -> Vector3<f64> {
+    Vector3::new(x[3 * k], x[3 * k + 1], x[3 * k + 2])
+}
+
+impl WindForceFilter {
+    /// The current estimate. When the filter is not running (uninitialized or diverged),
+    /// `status` says so and the covariances are NaN.
+    pub fn estimate(&self) -> Estimate {
+        let x = &self.x;
+        let p = &self.p;
+        let block = |i: usize| Estimated3 {
+            mean: Vector3::new(0.0, 0.0, 0.0),
+            cov: p.fixed_view::<3, 3>(i, i).into_owned(),
+        };
+        let mut f_touch = block(idx::F_TOUCH);
+        f_touch.mean = x.f_touch_w;
+        let mut v_wind = block(idx::V_WIND);
+        v_wind.mean = x.v_wind_w;
+        let nan = Estimated3 {
+            mean: Vector3::repeat(f64::NAN),
+            cov: Matrix3::repeat(f64::NAN),
+        };
+        let mut v_air = nan;
+        let mut f_drag = nan;
+        let mut f_ext = nan;
+        let mut status = self.status;
+        if status == FilterStatus::Running {
+            // v_inf_b over (δp, v, v_wind).
+            let q = x.q_wb;
+            let p9 = sub_covariance::<9>(p, [idx::ATT, idx::V, idx::V_WIND]);
+            let mut m9 = SVector::<f64, 9>::zeros();
+            m9.fixed_rows_mut::<3>(3).copy_from(&x.v_w);
+            m9.fixed_rows_mut::<3>(6).copy_from(&x.v_wind_w);
+            let air = unscented_transform(&m9, &p9, &self.weights9, |s| {
+                let qs = q * super::attitude::grp_to_quat(&v3(s, 0));
+                relative_airflow_b(&qs, &v3(s, 2), &v3(s, 1))
+            });
+            // f_drag and f_drag + f_touch over (v, f_touch, v_wind).
+            let drag: DragModel = self.drag;
+            let p9f = sub_covariance::<9>(p, [idx::V, idx::F_TOUCH, idx::V_WIND]);
+            let mut m9f = SVector::<f64, 9>::zeros();
+            m9f.fixed_rows_mut::<3>(0).copy_from(&x.v_w);
+            m9f.fixed_rows_mut::<3>(3).copy_from(&x.f_touch_w);
+            m9f.fixed_rows_mut::<3>(6).copy_from(&x.v_wind_w);
+            let forces = unscented_transform(&m9f, &p9f, &self.weights9, |s| {
+                let fd = drag.force_w(&v3(s, 2), &v3(s, 0));
+                let fe = fd + v3(s, 1);
+                SVector::<f64, 6>::new(fd.x, fd.y, fd.z, fe.x, fe.y, fe.z)
+            });
+            match (air, forces) {
+                (Ok(a), Ok(f)) => {
+                    v_air = Estimated3 {
+                        mean: a.mean,
+                        cov: a.cov,
+                    };
+                    f_drag = Estimated3 {
+                        mean: f.mean.fixed_rows::<3>(0).into_owned(),
+                        cov: f.cov.fixed_view::<3, 3>(0, 0).into_owned(),
+                    };
+                    f_ext = Estimated3 {
+                        mean: f.mean.fixed_rows::<3>(3).into_owned(),
+                        cov: f.cov.fixed_view::<3, 3>(3, 3).into_owned(),
+                    };
+                }
+                _ => status = FilterStatus::Diverged,
+            }
+        } else {
+            f_touch.cov = Matrix3::repeat(f64::NAN);
+            v_wind.cov = Matrix3::repeat(f64::NAN);
+        }
+        Estimate {
+            t_us: self.t_us,
+            status,
+            f_touch_w: f_touch,
+            v_wind_w: v_wind,
+            v_air_b: v_air,
+            f_drag_w: f_drag,
+            f_ext_w: f_ext,
+            wind_touch_separable: status == FilterStatus::Running && self.separable(),
+            p_w: x.p_w,
+            q_wb: x.q_wb,
+            v_w: x.v_w,
+            omega_b: x.omega_b,
+        }
+    }
+}

@@ -1,0 +1,197 @@
+//! Numerical integration of the process model (`eq:mav_dynamic_model` with random-walk
+//! f_touch and v_wind) over one prediction interval.
+//!
+//! Runge–Kutta 4 on (p, v, ω) with the attitude carried on the unit-quaternion manifold:
+//! the stage attitudes are `q_n ⊗ exp(c h ω_stage)` and the step's attitude is
+//! `q_n ⊗ exp(h ω̄)` with ω̄ the RK4-weighted mean rate (exact for rotation about a fixed
+//! axis; with the coning correction below, third order in general — the sub-step keeps
+//! |h ω| small). Intervals longer than
+//! [`MAX_SUBSTEP_US`] are split into equal sub-steps.
+
+use super::attitude::exp_rotation_vector;
+use super::state::State;
+use crate::model::{ControlInput, DragModel, RigidBody};
+use nalgebra::{UnitQuaternion, Vector3};
+
+/// Longest integration sub-step [µs].
+pub const MAX_SUBSTEP_US: u64 = 10_000;
+
+/// The process model: rigid body + drag, driven by (f_cmd, τ_cmd).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProcessModel {
+    /// Mass, inertia, gravity.
+    pub body: RigidBody,
+    /// Isotropic drag.
+    pub drag: DragModel,
+}
+
+impl ProcessModel {
+    #[inline]
+    fn accel(&self, q: &UnitQuaternion<f64>, v: &Vector3<f64>, x: &State, f_cmd: f64) -> Vector3<f64> {
+        let f_drag = self.drag.force_w(&x.v_wind_w, v);
+        self.body
+            .linear_acceleration_w(q, f_cmd, &f_drag, &x.f_touch_w)
+    }
+
+    /// One RK4 step of length `h` [s].
+    #[inline]
+    pub fn step(&self, x: &State, u: &ControlInput, h: f64) -> State {
+        let tau = &u.tau_cmd_b;
+        let f = u.f_cmd;
+        let (q0, v0, w0) = (&x.q_wb, &x.v_w, &x.omega_b);
+
+        let w1 = *w0;
+        let kw1 = self.body.angular_acceleration_b(&w1, tau);
+        let kv1 = self.accel(q0, v0, x, f);
+
+        let w2 = w0 + kw1 * (0.5 * h);
+        let q2 = q0 * exp_rotation_vector(&(w1 * (0.5 * h)));
+        let v2 = v0 + kv1 * (0.5 * h);
+        let kw2 = self.body.angular_acceleration_b(&w2, tau);
+        let kv2 = self.accel(&q2, &v2, x, f);
+
+        let w3 = w0 + kw2 * (0.5 * h);
+        let q3 = q0 * exp_rotation_vector(&(w2 * (0.5 * h)));
+        let v3 = v0 + kv2 * (0.5 * h);
+        let kw3 = self.body.angular_acceleration_b(&w3, tau);
+        let kv3 = self.accel(&q3, &v3, x, f);
+
+        let w4 = w0 + kw3 * h;
+        let q4 = q0 * exp_rotation_vector(&(w3 * h));
+        let v4 = v0 + kv3 * h;
+        let kw4 = self.body.angular_acceleration_b(&w4, tau);
+        let kv4 = self.accel(&q4, &v4, x, f);
+
+        let s = h / 6.0;
+        let w_end = w0 + (kw1 + (kw2 + kw3) * 2.0 + kw4) * s;
+        // Rotation vector of the step: ∫ω dt plus the coning term of the rotation-vector
+        // equation φ̇ = ω + ½ φ × ω, (h²/12) ω_start × ω_end for a linearly varying rate.
+        let phi = (w1 + (w2 + w3) * 2.0 + w4) * s + w1.cross(&w_end) * (h * h / 12.0);
+        let q = q0 * exp_rotation_vector(&phi);
+        State {
+            p_w: x.p_w + (v0 + (v2 + v3) * 2.0 + v4) * s,
+            q_wb: UnitQuaternion::new_normalize(q.into_inner()),
+            v_w: v0 + (kv1 + (kv2 + kv3) * 2.0 + kv4) * s,
+            omega_b: w_end,
+            f_touch_w: x.f_touch_w,
+            v_wind_w: x.v_wind_w,
+        }
+    }
+
+    /// Propagates over `dt_us` µs with the input held constant, in
+    /// `ceil(dt / MAX_SUBSTEP_US)` equal sub-steps.
+    #[inline]
+    pub fn propagate(&self, x: &State, u: &ControlInput, dt_us: u64) -> State {
+        let n = substeps(dt_us);
+        let h = dt_us as f64 * 1e-6 / n as f64;
+        let mut s = *x;
+        for _ in 0..n {
+            s = self.step(&s, u, h);
+        }
+        s
+    }
+}
+
+/// Number of sub-steps for an interval.
+#[inline]
+pub fn substeps(dt_us: u64) -> u64 {
+    dt_us.div_ceil(MAX_SUBSTEP_US).max(1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Config;
+
+    fn model() -> ProcessModel {
+        let cfg =
+            Config::from_toml_str(include_str!("../../config/hexarotor.toml"), "h.toml").unwrap();
+        ProcessModel {
+            body: RigidBody::from_config(&cfg),
+            drag: DragModel::from_config(&cfg),
+        }
+    }
+
+    fn start() -> State {
+        State {
+            p_w: Vector3::new(0.0, 0.0, -2.0),
+            q_wb: UnitQuaternion::from_euler_angles(0.15, -0.1, 0.3),
+            v_w: Vector3::new(1.5, -0.5, 0.2),
+            omega_b: Vector3::new(0.8, -0.6, 1.5),
+            f_touch_w: Vector3::new(3.0, 1.0, 0.0),
+            v_wind_w: Vector3::new(-2.0, 1.0, 0.3),
+        }
+    }
+
+    #[test]
+    fn hover_is_an_equilibrium() {
+        let m = model();
+        let x = State::default();
+        let u = ControlInput {
+            f_cmd: m.body.mass * m.body.gravity,
+            tau_cmd_b: Vector3::zeros(),
+        };
+        let y = m.propagate(&x, &u, 50_000);
+        assert!(y.boxminus(&x).norm() < 1e-12);
+    }
+
+    #[test]
+    fn free_fall_is_exact_without_drag_and_reaches_terminal_speed_with_it() {
+        let mut m = model();
+        let drag = m.drag;
+        m.drag = DragModel { mu1: 0.0, mu2: 0.0 };
+        let y = m.propagate(&State::default(), &ControlInput::default(), 50_000);
+        // RK4 is exact for polynomial motion: p = ½ g t², v = g t.
+        let t = 0.05;
+        assert!((y.v_w.z - 9.80665 * t).abs() < 1e-12, "{}", y.v_w);
+        assert!((y.p_w.z - 0.5 * 9.80665 * t * t).abs() < 1e-12);
+        // With drag: μ1 v + μ2 v² = m g at terminal speed.
+        m.drag = drag;
+        let y = m.propagate(&State::default(), &ControlInput::default(), 20_000_000);
+        let (a, b, c) = (drag.mu2, drag.mu1, -m.body.mass * m.body.gravity);
+        let v_term = (-b + (b * b - 4.0 * a * c).sqrt()) / (2.0 * a);
+        assert!((y.v_w.z - v_term).abs() < 1e-6, "{} vs {v_term}", y.v_w.z);
+    }
+
+    #[test]
+    fn rk4_converges_for_steps_from_1_to_50_ms() {
+        // Reference: 0.05 s in 500 steps of 0.1 ms.
+        let m = model();
+        let u = ControlInput {
+            f_cmd: 14.0,
+            tau_cmd_b: Vector3::new(0.02, -0.01, 0.005),
+        };
+        let x = start();
+        let mut r = x;
+        for _ in 0..500 {
+            r = m.step(&r, &u, 1e-4);
+        }
+        for dt_us in [1_000u64, 10_000, 50_000] {
+            let mut y = x;
+            for _ in 0..50_000 / dt_us {
+                y = m.propagate(&y, &u, dt_us);
+            }
+            let e = y.boxminus(&r);
+            // Measured: 3.3e-11 (1 ms), 3.3e-8 (10 ms and 50 ms = 5 × 10 ms sub-steps);
+            // without the coning term the 10 ms error is 100× larger.
+            let tol = if dt_us == 1_000 { 1e-9 } else { 2e-7 };
+            assert!(e.norm() < tol, "dt {dt_us} µs: error {}", e.norm());
+        }
+        // Attitude stays a unit quaternion.
+        assert!((r.q_wb.quaternion().norm() - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn constant_axis_rotation_is_exact() {
+        let m = model();
+        let mut x = State::default();
+        x.omega_b = Vector3::new(0.0, 0.0, 2.0);
+        let u = ControlInput {
+            f_cmd: m.body.mass * m.body.gravity,
+            tau_cmd_b: Vector3::zeros(),
+        };
+        let y = m.propagate(&x, &u, 50_000);
+        let expect = UnitQuaternion::from_euler_angles(0.0, 0.0, 0.1);
+        assert!(y.q_wb.angle_to(&expect) < 1e-13);
+    }
+}

@@ -1,0 +1,225 @@
+//! The filter state of `eq:ukf_state` and its error-state layout — the ONE place that
+//! defines which index is what.
+//!
+//! Nominal state (19 values): `p_w`, `q_wb` (unit quaternion, 4), `v_w`, `omega_b`,
+//! `f_touch_w`, `v_wind_w`. Error state (18 values): the same with the attitude replaced by
+//! the 3-parameter GRP error `δp` on the body side (see [`super::attitude`]).
+//!
+//! To add a state (e.g. a thrust scale, rotor drag or propeller wash, issue 7): add a field
+//! to [`State`], an index range in [`idx`], grow [`N_ERR`], extend [`State::boxplus`] /
+//! [`State::boxminus`], and give it a process-noise density and an initial σ in
+//! [`process_noise_density`] and [`initial_variance`]. Nothing else indexes the state by
+//! number.
+
+use super::attitude::{attitude_difference, grp_to_quat};
+use crate::config::FilterConfig;
+use nalgebra::{SMatrix, SVector, UnitQuaternion, Vector3};
+
+/// Dimension of the error state.
+pub const N_ERR: usize = 18;
+/// Number of sigma points of the error state, 2 N_ERR + 1.
+pub const N_SIGMA: usize = 2 * N_ERR + 1;
+/// Number of values of the nominal state (the quaternion has 4).
+pub const N_NOMINAL: usize = 19;
+
+/// Start index of each 3-vector block in the error state.
+pub mod idx {
+    /// Position `p_w` [m].
+    pub const P: usize = 0;
+    /// Attitude error `δp` (GRP, body side) [rad for small errors].
+    pub const ATT: usize = 3;
+    /// Velocity `v_w` [m/s].
+    pub const V: usize = 6;
+    /// Angular rate `omega_b` [rad/s].
+    pub const OMEGA: usize = 9;
+    /// Interaction force `f_touch_w` [N].
+    pub const F_TOUCH: usize = 12;
+    /// Wind `v_wind_w` [m/s].
+    pub const V_WIND: usize = 15;
+}
+
+/// Error-state vector.
+pub type ErrorVector = SVector<f64, N_ERR>;
+/// Error-state covariance.
+pub type Covariance = SMatrix<f64, N_ERR, N_ERR>;
+
+/// The nominal state of `eq:ukf_state` (NED/FRD).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct State {
+    /// Position in NED [m].
+    pub p_w: Vector3<f64>,
+    /// Attitude, Hamilton body → world.
+    pub q_wb: UnitQuaternion<f64>,
+    /// Velocity in NED [m/s].
+    pub v_w: Vector3<f64>,
+    /// Angular rate in FRD [rad/s].
+    pub omega_b: Vector3<f64>,
+    /// Interaction force in NED [N].
+    pub f_touch_w: Vector3<f64>,
+    /// Wind velocity in NED [m/s].
+    pub v_wind_w: Vector3<f64>,
+}
+
+impl Default for State {
+    fn default() -> Self {
+        Self {
+            p_w: Vector3::zeros(),
+            q_wb: UnitQuaternion::identity(),
+            v_w: Vector3::zeros(),
+            omega_b: Vector3::zeros(),
+            f_touch_w: Vector3::zeros(),
+            v_wind_w: Vector3::zeros(),
+        }
+    }
+}
+
+#[inline]
+fn block(dx: &ErrorVector, i: usize) -> Vector3<f64> {
+    Vector3::new(dx[i], dx[i + 1], dx[i + 2])
+}
+
+#[inline]
+fn set_block(dx: &mut ErrorVector, i: usize, v: &Vector3<f64>) {
+    dx[i] = v.x;
+    dx[i + 1] = v.y;
+    dx[i + 2] = v.z;
+}
+
+impl State {
+    /// `x ⊞ δx`: applies an error-state increment (attitude: `q ⊗ δq(δp)`).
+    #[inline]
+    pub fn boxplus(&self, dx: &ErrorVector) -> State {
+        State {
+            p_w: self.p_w + block(dx, idx::P),
+            q_wb: self.q_wb * grp_to_quat(&block(dx, idx::ATT)),
+            v_w: self.v_w + block(dx, idx::V),
+            omega_b: self.omega_b + block(dx, idx::OMEGA),
+            f_touch_w: self.f_touch_w + block(dx, idx::F_TOUCH),
+            v_wind_w: self.v_wind_w + block(dx, idx::V_WIND),
+        }
+    }
+
+    /// `self ⊟ other`: the error-state increment δx with `other ⊞ δx = self`.
+    #[inline]
+    pub fn boxminus(&self, other: &State) -> ErrorVector {
+        let mut dx = ErrorVector::zeros();
+        set_block(&mut dx, idx::P, &(self.p_w - other.p_w));
+        set_block(&mut dx, idx::ATT, &attitude_difference(&self.q_wb, &other.q_wb));
+        set_block(&mut dx, idx::V, &(self.v_w - other.v_w));
+        set_block(&mut dx, idx::OMEGA, &(self.omega_b - other.omega_b));
+        set_block(&mut dx, idx::F_TOUCH, &(self.f_touch_w - other.f_touch_w));
+        set_block(&mut dx, idx::V_WIND, &(self.v_wind_w - other.v_wind_w));
+        dx
+    }
+
+    /// Whether every value is finite.
+    pub fn is_finite(&self) -> bool {
+        [
+            &self.p_w,
+            &self.v_w,
+            &self.omega_b,
+            &self.f_touch_w,
+            &self.v_wind_w,
+        ]
+        .iter()
+        .all(|v| v.iter().all(|x| x.is_finite()))
+            && self.q_wb.coords.iter().all(|x| x.is_finite())
+    }
+
+    /// The 19 nominal values in the order of `eq:ukf_state`
+    /// (p, q as w x y z, v, ω, f_touch, v_wind).
+    pub fn to_vector(&self) -> SVector<f64, N_NOMINAL> {
+        let q = self.q_wb.quaternion();
+        let mut out = SVector::<f64, N_NOMINAL>::zeros();
+        out.fixed_rows_mut::<3>(0).copy_from(&self.p_w);
+        out[3] = q.w;
+        out[4] = q.i;
+        out[5] = q.j;
+        out[6] = q.k;
+        out.fixed_rows_mut::<3>(7).copy_from(&self.v_w);
+        out.fixed_rows_mut::<3>(10).copy_from(&self.omega_b);
+        out.fixed_rows_mut::<3>(13).copy_from(&self.f_touch_w);
+        out.fixed_rows_mut::<3>(16).copy_from(&self.v_wind_w);
+        out
+    }
+}
+
+/// Continuous-time process-noise densities squared, per error-state index: the variance
+/// added over a step dt is `q² dt` (random walks for f_touch and v_wind).
+pub fn process_noise_density(f: &FilterConfig) -> ErrorVector {
+    let mut q = ErrorVector::zeros();
+    for (start, sigma) in [
+        (idx::P, f.q_position),
+        (idx::ATT, f.q_attitude),
+        (idx::V, f.q_velocity),
+        (idx::OMEGA, f.q_omega),
+        (idx::F_TOUCH, f.q_f_touch),
+        (idx::V_WIND, f.q_v_wind),
+    ] {
+        for k in 0..3 {
+            q[start + k] = sigma * sigma;
+        }
+    }
+    q
+}
+
+/// Initial variances: the kinematic states get the odometry noise they were initialized
+/// from, f_touch and v_wind their configured initial σ.
+pub fn initial_variance(f: &FilterConfig) -> ErrorVector {
+    let mut p = ErrorVector::zeros();
+    for (start, sigma) in [
+        (idx::P, f.r_position),
+        (idx::ATT, f.r_attitude),
+        (idx::V, f.r_velocity),
+        (idx::OMEGA, f.r_omega),
+        (idx::F_TOUCH, f.p0_f_touch),
+        (idx::V_WIND, f.p0_v_wind),
+    ] {
+        for k in 0..3 {
+            p[start + k] = sigma * sigma;
+        }
+    }
+    p
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn boxplus_boxminus_round_trip() {
+        let x = State {
+            p_w: Vector3::new(1.0, 2.0, -3.0),
+            q_wb: UnitQuaternion::from_euler_angles(0.1, -0.2, 2.9),
+            v_w: Vector3::new(0.5, -0.5, 0.1),
+            omega_b: Vector3::new(0.01, 0.2, -0.3),
+            f_touch_w: Vector3::new(4.0, 0.0, -1.0),
+            v_wind_w: Vector3::new(3.0, 1.0, 0.0),
+        };
+        let dx = ErrorVector::from_fn(|i, _| 0.01 * (i as f64 + 1.0) * if i % 2 == 0 { 1.0 } else { -1.0 });
+        let y = x.boxplus(&dx);
+        assert!((y.boxminus(&x) - dx).norm() < 1e-13);
+        assert!(x.boxminus(&x).norm() == 0.0);
+        // Large attitude error still round-trips (GRP is valid up to 180°).
+        let mut big = ErrorVector::zeros();
+        big[idx::ATT] = 2.5;
+        big[idx::ATT + 2] = -1.0;
+        assert!((x.boxplus(&big).boxminus(&x) - big).norm() < 1e-12);
+        // The 19-value layout.
+        let v = x.to_vector();
+        assert_eq!(v[3], x.q_wb.w);
+        assert_eq!(v[16], 3.0);
+    }
+
+    #[test]
+    fn layout_blocks_are_disjoint_and_cover_the_error_state() {
+        let mut seen = [false; N_ERR];
+        for s in [idx::P, idx::ATT, idx::V, idx::OMEGA, idx::F_TOUCH, idx::V_WIND] {
+            for k in 0..3 {
+                assert!(!seen[s + k]);
+                seen[s + k] = true;
+            }
+        }
+        assert!(seen.iter().all(|&b| b));
+    }
+}

@@ -1,0 +1,85 @@
+//! Whisker aiding source: the deflection angles of all present sensors, fused together
+//! through the unscented transform of `eq:rel_airflow_in_body`,
+//! `eq:rel_airflow_whisker_in_whisker_frame` and `eq:whisker_measurement`.
+
+use super::filter::{Source, WindForceFilter};
+use super::types::{EstimatorError, UpdateOutcome, WhiskerAngles, MAX_WHISKERS};
+use crate::model::relative_airflow_b;
+use nalgebra::SVector;
+
+impl WindForceFilter {
+    /// Fuses the whisker angles sampled at `t_us` (predicting there first). Any subset of
+    /// the configured sensors may be present; none present is `Skipped`.
+    pub fn update_whiskers(
+        &mut self,
+        t_us: u64,
+        angles: &WhiskerAngles,
+    ) -> Result<UpdateOutcome, EstimatorError> {
+        self.check_running()?;
+        let mut slots = [0usize; MAX_WHISKERS];
+        let mut n = 0;
+        for (i, th) in angles.theta.iter().enumerate() {
+            if let Some(th) = th {
+                if i >= self.n_whiskers {
+                    self.counters.whiskers.rejected_invalid += 1;
+                    return Err(EstimatorError::UnknownWhisker {
+                        slot: i,
+                        configured: self.n_whiskers,
+                    });
+                }
+                if !th.iter().all(|x| x.is_finite()) {
+                    self.counters.whiskers.rejected_invalid += 1;
+                    return Err(EstimatorError::InvalidInput {
+                        what: "whisker angle",
+                    });
+                }
+                slots[n] = i;
+                n += 1;
+            }
+        }
+        self.advance_for_update(t_us, Source::Whiskers)?;
+        if n == 0 {
+            return Ok(UpdateOutcome::Skipped);
+        }
+        // The usual four sensors fit the 8-row update; more use the full size.
+        let out = if n <= 4 {
+            self.whisker_update::<8>(angles, &slots[..n])
+        } else {
+            self.whisker_update::<{ 2 * MAX_WHISKERS }>(angles, &slots[..n])
+        }?;
+        if matches!(out, UpdateOutcome::Fused { .. }) {
+            self.last_separating_fusion_us = Some(self.t_us);
+        }
+        Ok(out)
+    }
+
+    fn whisker_update<const M: usize>(
+        &mut self,
+        angles: &WhiskerAngles,
+        slots: &[usize],
+    ) -> Result<UpdateOutcome, EstimatorError> {
+        let mut z = SVector::<f64, M>::zeros();
+        let mut r = SVector::<f64, M>::repeat(1.0);
+        for (j, &i) in slots.iter().enumerate() {
+            let th = angles.theta[i].unwrap_or_default();
+            z[2 * j] = th.x;
+            z[2 * j + 1] = th.y;
+            r[2 * j] = self.r_theta_var;
+            r[2 * j + 1] = self.r_theta_var;
+        }
+        let geo = self.whiskers;
+        let mut idx = [0usize; MAX_WHISKERS];
+        idx[..slots.len()].copy_from_slice(slots);
+        let n = slots.len();
+        self.ut_update::<M>(Source::Whiskers, &z, &r, 2 * n, move |x| {
+            let v_inf_b = relative_airflow_b(&x.q_wb, &x.v_wind_w, &x.v_w);
+            let mut out = SVector::<f64, M>::zeros();
+            for (j, &i) in idx[..n].iter().enumerate() {
+                let th = geo[i].deflection(&v_inf_b, &x.omega_b);
+                out[2 * j] = th.x;
+                out[2 * j + 1] = th.y;
+            }
+            out
+        })
+    }
+}

@@ -1,0 +1,25 @@
+//! Pure physics of the paper's model-based approach, in the project's frames.
+//!
+//! Every function cites the equation label of `touch_the_wind.tex` it implements.
+//!
+//! # Frames
+//! The paper writes its equations with z up (gravity `−e3 g`, thrust `+e3_B f`). This
+//! project uses world NED and body FRD. Both paper frames map to ours by the same
+//! 180° rotation about x, `T = diag(1, −1, −1)`, so the paper's equations hold with
+//! gravity `+e3 g` and thrust along `−z_B`. That conversion happens here, once
+//! (see [`dynamics`], and the test `paper_z_up_equals_ned`); everything downstream works in
+//! NED/FRD. Quaternions are Hamilton, body → world (`R_W^B` in the paper).
+
+pub mod aero;
+pub mod dynamics;
+pub mod rotor;
+pub mod whisker;
+
+pub use aero::{
+    airflow_at_whisker_s, drag_force_w, relative_airflow_b, relative_airflow_w, DragModel,
+};
+pub use dynamics::{quaternion_derivative, RigidBody};
+pub use rotor::{ControlInput, RotorError, RotorModel, MAX_ROTORS};
+pub use whisker::{
+    field_to_angles, lumped_coefficient, whisker_deflection, FieldError, WhiskerGeometry,
+};
