@@ -124,7 +124,10 @@ impl WindForceFilter {
             t_us: 0,
             x: State::default(),
             p: Covariance::identity(),
-            last_u: ControlInput::default(),
+            last_u: ControlInput {
+                f_cmd: cfg.vehicle.mass * cfg.vehicle.gravity,
+                tau_cmd_b: Vector3::zeros(),
+            },
             last_separating_fusion_us: None,
             counters: Counters::default(),
             sigma: [State::default(); N_SIGMA],
@@ -133,7 +136,7 @@ impl WindForceFilter {
 
     /// Starts the filter at `t_us` from an odometry sample: kinematics from the sample,
     /// f_touch = 0, v_wind = 0 (still air, no contact), covariance from the odometry noise
-    /// and `filter.p0_*`. The held control input becomes hover thrust.
+    /// and `filter.p0_*`. The held control input is kept (hover thrust after `new`).
     pub fn initialize(&mut self, t_us: u64, odom: &Odometry) -> Result<(), EstimatorError> {
         let q = validate_odometry(odom)?;
         self.x = State {
@@ -146,10 +149,6 @@ impl WindForceFilter {
         };
         self.p = Covariance::from_diagonal(&self.p0);
         self.t_us = t_us;
-        self.last_u = ControlInput {
-            f_cmd: self.process.body.mass * self.process.body.gravity,
-            tau_cmd_b: Vector3::zeros(),
-        };
         self.last_separating_fusion_us = None;
         self.status = FilterStatus::Running;
         Ok(())
@@ -267,7 +266,18 @@ impl WindForceFilter {
 
     /// The daemon's form for actuator messages: predicts to `t_us` with the input held so
     /// far, then holds `u` from `t_us` on.
+    /// Before initialization the input is only stored.
     pub fn apply_control(&mut self, t_us: u64, u: &ControlInput) -> Result<(), EstimatorError> {
+        if self.status == FilterStatus::Uninitialized {
+            if !u.is_finite() {
+                self.counters.predictions_rejected += 1;
+                return Err(EstimatorError::InvalidInput {
+                    what: "control input",
+                });
+            }
+            self.last_u = *u;
+            return Ok(());
+        }
         let held = self.last_u;
         self.predict_to(t_us, &held)?;
         self.last_u = *u;

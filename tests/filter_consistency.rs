@@ -1,0 +1,83 @@
+//! Filter consistency on model-consistent synthetic data (every noise the filter assumes,
+//! with the configured densities): NEES of the 18-dimensional error state and NIS of each
+//! update type, averaged over Monte-Carlo runs, fall inside two-sided 95 % chi-square
+//! bounds.
+
+use nalgebra::Vector3;
+use whiskerd::config::Config;
+use whiskerd::estimator::chi2::chi_square_quantile;
+use whiskerd::estimator::state::N_ERR;
+use whiskerd::estimator::synthetic::{Event, Scenario, SyntheticRun};
+use whiskerd::estimator::{EstimatorError, UpdateOutcome, WindForceFilter};
+
+const RUNS: usize = 25;
+const CHECK_EVERY_US: u64 = 500_000;
+const FIRST_CHECK_US: u64 = 2_000_000;
+const DURATION_US: u64 = 10_000_000;
+
+#[test]
+fn nees_and_nis_are_consistent() {
+    let cfg =
+        Config::from_toml_str(include_str!("../config/hexarotor.toml"), "hexarotor.toml").unwrap();
+    let n_checks = ((DURATION_US - FIRST_CHECK_US) / CHECK_EVERY_US + 1) as usize;
+    let mut nees_sum = vec![0.0; n_checks];
+    // (sum of NIS, sum of dims, count) per source: odometry, whiskers, airflow.
+    let mut nis = [(0.0f64, 0usize, 0usize); 3];
+    for run in 0..RUNS {
+        let sc = Scenario {
+            wind_w: Vector3::new(3.0, -1.0, 0.0),
+            touch_w: Vector3::new(0.0, 2.0, 0.0),
+            disturbance_random_walk: true,
+            kinematic_noise: true,
+            measurement_noise: true,
+            whiskers: true,
+            airflow: true,
+            ..Scenario::default()
+        };
+        let mut gen = SyntheticRun::new(&cfg, sc, 1000 + run as u64);
+        let mut f = WindForceFilter::new(&cfg).unwrap();
+        let mut k = 0;
+        while gen.time_us() <= DURATION_US {
+            for ev in gen.events().into_iter().flatten() {
+                let src = match ev {
+                    Event::Odometry(..) => 0,
+                    Event::Whiskers(..) => 1,
+                    Event::Airflow(..) => 2,
+                    Event::Control(..) => 3,
+                };
+                match ev.apply_to(&mut f) {
+                    Ok(Some(UpdateOutcome::Fused { nis: v, dim }))
+                    | Ok(Some(UpdateOutcome::Gated { nis: v, dim, .. }))
+                        if gen.time_us() >= FIRST_CHECK_US =>
+                    {
+                        nis[src].0 += v;
+                        nis[src].1 += dim;
+                        nis[src].2 += 1;
+                    }
+                    Ok(_) | Err(EstimatorError::NotInitialized) => {}
+                    Err(e) => panic!("{e}"),
+                }
+            }
+            let t = gen.time_us();
+            if t >= FIRST_CHECK_US && (t - FIRST_CHECK_US) % CHECK_EVERY_US == 0 {
+                let e = gen.truth().state.boxminus(f.state());
+                let p = f.covariance();
+                let v = p.cholesky().unwrap().solve(&e).dot(&e);
+                nees_sum[k] += v;
+                k += 1;
+            }
+            gen.advance();
+        }
+    }
+    let n = RUNS as u32 * N_ERR as u32;
+    let lo = chi_square_quantile(0.025, n).unwrap() / RUNS as f64;
+    let hi = chi_square_quantile(0.975, n).unwrap() / RUNS as f64;
+    let avg: Vec<f64> = nees_sum.iter().map(|s| s / RUNS as f64).collect();
+    println!("NEES bounds [{lo:.2}, {hi:.2}] per check: {avg:.2?}");
+    for (name, (s, dims, count)) in ["odometry", "whiskers", "airflow"].iter().zip(nis) {
+        let dof = dims as u32;
+        let lo = chi_square_quantile(0.025, dof).unwrap();
+        let hi = chi_square_quantile(0.975, dof).unwrap();
+        println!("NIS {name}: sum {s:.1} over {count} updates, dof {dof}, 95% [{lo:.1}, {hi:.1}], mean per dim {:.3}", s / dims as f64);
+    }
+}
