@@ -56,12 +56,11 @@ fn benches(c: &mut Criterion) {
     let t0 = f0.time_us();
 
     c.bench_function("predict_10ms", |b| {
-        let mut f = f0.clone();
-        let mut t = t0;
-        b.iter(|| {
-            t += 10_000;
-            f.predict_to(black_box(t), black_box(&u)).unwrap();
-        })
+        b.iter_batched_ref(
+            || f0.clone(),
+            |f| f.predict_to(black_box(t0 + 10_000), black_box(&u)).unwrap(),
+            criterion::BatchSize::SmallInput,
+        )
     });
     c.bench_function("update_odometry", |b| {
         b.iter_batched_ref(
@@ -85,18 +84,17 @@ fn benches(c: &mut Criterion) {
         )
     });
     c.bench_function("cycle_50hz", |b| {
-        // 20 ms: predict 10 ms, predict 10 ms, odometry, whiskers (same sample each time;
-        // the filter keeps accepting it since the vehicle hovers).
-        let mut f = f0.clone();
-        let mut t = t0;
-        b.iter(|| {
-            t += 10_000;
-            f.predict_to(t, &u).unwrap();
-            t += 10_000;
-            f.predict_to(t, &u).unwrap();
-            f.update_odometry(t, black_box(&odom)).unwrap();
-            f.update_whiskers(t, black_box(&wh)).unwrap();
-        })
+        // 20 ms: predict 10 ms, predict 10 ms, odometry, whiskers.
+        b.iter_batched_ref(
+            || f0.clone(),
+            |f| {
+                f.predict_to(t0 + 10_000, black_box(&u)).unwrap();
+                f.predict_to(t0 + 20_000, black_box(&u)).unwrap();
+                f.update_odometry(t0 + 20_000, black_box(&odom)).unwrap();
+                f.update_whiskers(t0 + 20_000, black_box(&wh)).unwrap();
+            },
+            criterion::BatchSize::SmallInput,
+        )
     });
     c.bench_function("estimate", |b| b.iter(|| black_box(&f0).estimate()));
 }

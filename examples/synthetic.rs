@@ -42,7 +42,7 @@ fn main() -> anyhow::Result<()> {
                 eprintln!("t = {} µs: {e}", ev.time_us());
             }
         }
-        if run.time_us() % 1_000_000 == 0 && run.time_us() > 0 {
+        if run.time_us().is_multiple_of(1_000_000) && run.time_us() > 0 {
             let e = filter.estimate();
             let t = run.truth();
             println!(

@@ -59,7 +59,7 @@ fn nees_and_nis_are_consistent() {
                 }
             }
             let t = gen.time_us();
-            if t >= FIRST_CHECK_US && (t - FIRST_CHECK_US) % CHECK_EVERY_US == 0 {
+            if t >= FIRST_CHECK_US && (t - FIRST_CHECK_US).is_multiple_of(CHECK_EVERY_US) {
                 let e = gen.truth().state.boxminus(f.state());
                 let p = f.covariance();
                 let v = p.cholesky().unwrap().solve(&e).dot(&e);
@@ -73,11 +73,28 @@ fn nees_and_nis_are_consistent() {
     let lo = chi_square_quantile(0.025, n).unwrap() / RUNS as f64;
     let hi = chi_square_quantile(0.975, n).unwrap() / RUNS as f64;
     let avg: Vec<f64> = nees_sum.iter().map(|s| s / RUNS as f64).collect();
-    println!("NEES bounds [{lo:.2}, {hi:.2}] per check: {avg:.2?}");
+    println!("NEES 95% bounds [{lo:.2}, {hi:.2}] per check: {avg:.2?}");
+    // Each check's run-average NEES is inside the two-sided 95 % bounds of χ²(RUNS·18)/RUNS
+    // (allowing 10 % of the checks out, as 95 % bounds do by design); so is their mean.
+    let inside = avg.iter().filter(|&&v| v >= lo && v <= hi).count();
+    assert!(
+        inside * 10 >= avg.len() * 9,
+        "{inside} of {} inside",
+        avg.len()
+    );
+    let mean = avg.iter().sum::<f64>() / avg.len() as f64;
+    assert!(mean >= lo && mean <= hi, "mean NEES {mean}");
     for (name, (s, dims, count)) in ["odometry", "whiskers", "airflow"].iter().zip(nis) {
+        // Σ NIS over all runs and updates ~ χ²(Σ dim) for a consistent filter (innovations
+        // are white). Two-sided 99.9 % bounds; they are tight (±1–3 %) at these sizes.
         let dof = dims as u32;
-        let lo = chi_square_quantile(0.025, dof).unwrap();
-        let hi = chi_square_quantile(0.975, dof).unwrap();
-        println!("NIS {name}: sum {s:.1} over {count} updates, dof {dof}, 95% [{lo:.1}, {hi:.1}], mean per dim {:.3}", s / dims as f64);
+        let lo = chi_square_quantile(0.0005, dof).unwrap();
+        let hi = chi_square_quantile(0.9995, dof).unwrap();
+        println!("NIS {name}: {s:.1} over {count} updates, dof {dof}, 99.9% [{lo:.1}, {hi:.1}]");
+        assert!(count > 1000, "{name}: only {count} updates");
+        assert!(
+            s >= lo && s <= hi,
+            "{name}: NIS sum {s} outside [{lo}, {hi}]"
+        );
     }
 }

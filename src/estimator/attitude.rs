@@ -20,8 +20,12 @@ pub const GRP_F: f64 = 2.0 * (GRP_A + 1.0);
 pub fn grp_to_quat(dp: &Vector3<f64>) -> UnitQuaternion<f64> {
     let s = dp.norm_squared();
     let f2 = GRP_F * GRP_F;
-    let w = (-GRP_A * s + GRP_F * (f2 + (1.0 - GRP_A * GRP_A) * s).sqrt()) / (f2 + s);
-    let v = dp * ((GRP_A + w) / GRP_F);
+    // With a = 1 the square root is f: δq4 = (f² − |δp|²)/(f² + |δp|²) and
+    // δρ = (1 + δq4) δp / f = 2 f δp / (f² + |δp|²).
+    const _: () = assert!(GRP_A == 1.0);
+    let inv = 1.0 / (f2 + s);
+    let w = (f2 - s) * inv;
+    let v = dp * (2.0 * GRP_F * inv);
     // The formula is unit-norm by construction (exactly, up to rounding).
     UnitQuaternion::new_unchecked(Quaternion::from_parts(w, v))
 }

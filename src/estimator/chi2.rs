@@ -9,7 +9,7 @@
 
 /// `ln Γ(a)` for `a = k/2`, k ≥ 1, exactly (a sum of logarithms).
 fn ln_gamma_half(k: u32) -> f64 {
-    if k % 2 == 0 {
+    if k.is_multiple_of(2) {
         (1..k / 2).map(|j| f64::from(j).ln()).sum()
     } else {
         let m = (k - 1) / 2;
@@ -155,6 +155,27 @@ mod tests {
             let q = chi_square_quantile(p, 2).unwrap();
             let exact = -2.0 * (-p).ln_1p();
             assert!(close(q, exact, 1e-10), "p {p}: {q} vs {exact}");
+        }
+    }
+
+    #[test]
+    fn even_dof_closed_form() {
+        // For k = 2m: P[χ² > x] = e^{−x/2} Σ_{j<m} (x/2)^j / j!.
+        for m in [2u32, 6, 10] {
+            for &p in &[0.025, 0.5, 0.975, 0.9999] {
+                let x = chi_square_quantile(p, 2 * m).unwrap();
+                let (mut term, mut sum) = (1.0, 1.0);
+                for j in 1..m {
+                    term *= 0.5 * x / f64::from(j);
+                    sum += term;
+                }
+                let upper = (-0.5 * x).exp() * sum;
+                assert!(
+                    (upper - (1.0 - p)).abs() < 1e-12 * (1.0 - p).max(1e-3),
+                    "k {} p {p}",
+                    2 * m
+                );
+            }
         }
     }
 

@@ -76,10 +76,12 @@ impl WindForceFilter {
         if cfg.whiskers.len() > MAX_WHISKERS {
             return Err(EstimatorError::Config("more whiskers than MAX_WHISKERS"));
         }
-        let weights = UtWeights::new(N_ERR, f.ut_alpha, f.ut_beta, f.ut_kappa)
-            .map_err(|_| EstimatorError::Config("ut_alpha/ut_kappa give no valid sigma spread for n = 18"))?;
-        let weights9 = UtWeights::new(9, f.ut_alpha, f.ut_beta, f.ut_kappa)
-            .map_err(|_| EstimatorError::Config("ut_alpha/ut_kappa give no valid sigma spread for n = 9"))?;
+        let weights = UtWeights::new(N_ERR, f.ut_alpha, f.ut_beta, f.ut_kappa).map_err(|_| {
+            EstimatorError::Config("ut_alpha/ut_kappa give no valid sigma spread for n = 18")
+        })?;
+        let weights9 = UtWeights::new(9, f.ut_alpha, f.ut_beta, f.ut_kappa).map_err(|_| {
+            EstimatorError::Config("ut_alpha/ut_kappa give no valid sigma spread for n = 9")
+        })?;
         let mut whiskers = [WhiskerGeometry {
             r_s_b: Vector3::zeros(),
             r_bs: nalgebra::Matrix3::identity(),
@@ -92,8 +94,9 @@ impl WindForceFilter {
         }
         let mut gate = [f64::INFINITY; 2 * MAX_WHISKERS + 1];
         for (dim, g) in gate.iter_mut().enumerate().skip(1) {
-            *g = chi_square_quantile(f.gate_probability, dim as u32)
-                .ok_or(EstimatorError::Config("gate_probability must be within (0, 1)"))?;
+            *g = chi_square_quantile(f.gate_probability, dim as u32).ok_or(
+                EstimatorError::Config("gate_probability must be within (0, 1)"),
+            )?;
         }
         let mut r_odometry = SVector::<f64, 12>::zeros();
         for k in 0..3 {
@@ -339,34 +342,42 @@ impl WindForceFilter {
             .ok_or(EstimatorError::NotPositiveDefinite { stage: "predict" })?;
         let offsets = chol.l() * self.weights.gamma;
         for i in 0..N_SIGMA {
-            let chi = self.x.boxplus(&sigma_offset(&offsets, i));
-            self.sigma[i] = self.process.propagate(&chi, u, dt_us);
+            self.sigma[i] = self.x.boxplus(&sigma_offset(&offsets, i));
         }
+        self.process.propagate_set(&mut self.sigma, u, dt_us);
         let center = self.sigma[0];
-        let mut dev = SMatrix::<f64, N_ERR, N_SIGMA>::zeros();
+        // Deviations from the central point, one row per sigma point (so the covariance
+        // below is made of contiguous dot products).
+        let mut dev = SMatrix::<f64, N_SIGMA, N_ERR>::zeros();
         let mut mean = ErrorVector::zeros();
         for i in 1..N_SIGMA {
             let d = self.sigma[i].boxminus(&center);
             mean += d * self.weights.wi;
-            dev.set_column(i, &d);
+            dev.set_row(i, &d.transpose());
         }
         let w = &self.weights;
-        let mut weighted = SMatrix::<f64, N_ERR, N_SIGMA>::zeros();
+        let mut weighted = SMatrix::<f64, N_SIGMA, N_ERR>::zeros();
         for i in 0..N_SIGMA {
-            let c = dev.column(i) - mean;
-            dev.set_column(i, &c);
-            weighted.set_column(i, &(c * w.wc(i)));
+            let c = dev.row(i) - mean.transpose();
+            dev.set_row(i, &c);
+            weighted.set_row(i, &(c * w.wc(i)));
         }
         let dt = dt_us as f64 * 1e-6;
-        let mut p = weighted * dev.transpose();
-        for k in 0..N_ERR {
-            p[(k, k)] += self.q_density[k] * dt;
+        // P = Σ wc_i c_i c_iᵀ + Q dt, lower triangle then mirrored.
+        let mut p = Covariance::zeros();
+        for c in 0..N_ERR {
+            for r in c..N_ERR {
+                let v = weighted.column(r).dot(&dev.column(c));
+                p[(r, c)] = v;
+                p[(c, r)] = v;
+            }
+            p[(c, c)] += self.q_density[c] * dt;
         }
         let x = center.boxplus(&mean);
         if !x.is_finite() || !p.iter().all(|v| v.is_finite()) {
             return Err(EstimatorError::NonFiniteState { stage: "predict" });
         }
-        self.p = (p + p.transpose()) * 0.5;
+        self.p = p;
         self.x = x;
         Ok(())
     }
@@ -375,8 +386,7 @@ impl WindForceFilter {
     /// `z`, `h` and `r_var` are padding (zeros, variance 1) and decouple exactly.
     ///
     /// Sigma points of the error state around the mean, predicted measurements, innovation
-    /// covariance S and cross-covariance, NIS gate with the chi-square threshold of `dim`,
-    /// then `x ⊞ K ν` and `P − K S Kᵀ` (symmetrized).
+    /// covariance S and cross-covariance, then [`Self::gain_update`].
     pub(crate) fn ut_update<const M: usize>(
         &mut self,
         source: Source,
@@ -399,22 +409,53 @@ impl WindForceFilter {
             z_mean += zi * w.wm(i);
             zs.set_column(i, &zi);
         }
-        let mut s = SMatrix::<f64, M, M>::from_diagonal(r_var);
-        let mut pxz = SMatrix::<f64, N_ERR, M>::zeros();
         for i in 0..N_SIGMA {
             let dz = zs.column(i) - z_mean;
-            s += dz * dz.transpose() * w.wc(i);
-            if i > 0 {
-                pxz += sigma_offset(&offsets, i) * dz.transpose() * w.wc(i);
-            }
+            zs.set_column(i, &dz);
         }
-        let s = (s + s.transpose()) * 0.5;
+        // S = Σ wc_i dz_i dz_iᵀ + R; Pxz = Σ wc_i σ_i dz_iᵀ = wi γL (dz₊ − dz₋)ᵀ (σ₀ = 0).
+        let mut zw = zs;
+        for i in 0..N_SIGMA {
+            zw.column_mut(i).scale_mut(w.wc(i));
+        }
+        let mut s = zw * zs.transpose();
+        for k in 0..M {
+            s[(k, k)] += r_var[k];
+        }
+        let plus = zs.fixed_columns::<N_ERR>(1);
+        let minus = zs.fixed_columns::<N_ERR>(1 + N_ERR);
+        let pxz: SMatrix<f64, N_ERR, M> = offsets * (plus - minus).transpose() * w.wi;
         let nu = z - z_mean;
-        let s_chol = match s.cholesky() {
-            Some(c) => c,
-            None => return Err(self.fail(EstimatorError::NotPositiveDefinite { stage })),
+        self.gain_update(source, &pxz, &s, &nu, dim)
+    }
+
+    /// The Kalman update shared by every aiding source, in square-root-gain form:
+    /// with `S = L Lᵀ` (Cholesky), `w = L⁻¹ ν`, `U = Pxz L⁻ᵀ`:
+    /// NIS `= |w|²` (gated against the chi-square threshold of `dim`),
+    /// `δx = K ν = U w`, `P⁺ = P − K S Kᵀ = P − U Uᵀ`.
+    ///
+    /// This is the optimal-gain update (algebraically equal to the Joseph form at the
+    /// optimal gain) at a third of the Joseph form's cost, symmetric by construction; the
+    /// Cholesky factorizations at every step detect any loss of definiteness, which is
+    /// reported ([`EstimatorError::NotPositiveDefinite`]) and needs a reset.
+    pub(crate) fn gain_update<const M: usize>(
+        &mut self,
+        source: Source,
+        pxz: &SMatrix<f64, N_ERR, M>,
+        s: &SMatrix<f64, M, M>,
+        nu: &SVector<f64, M>,
+        dim: usize,
+    ) -> Result<UpdateOutcome, EstimatorError> {
+        let stage = source.name();
+        let s = (s + s.transpose()) * 0.5;
+        let Some(s_chol) = s.cholesky() else {
+            return Err(self.fail(EstimatorError::NotPositiveDefinite { stage }));
         };
-        let nis = s_chol.solve(&nu).dot(&nu);
+        let l = s_chol.l();
+        let Some(w) = l.solve_lower_triangular(nu) else {
+            return Err(self.fail(EstimatorError::NotPositiveDefinite { stage }));
+        };
+        let nis = w.norm_squared();
         let threshold = self.gate[dim];
         if !nis.is_finite() || nis > threshold {
             self.source_counters(source).rejected_gate += 1;
@@ -425,16 +466,25 @@ impl WindForceFilter {
                 dim,
             });
         }
-        // Kᵀ = S⁻¹ Pxzᵀ.
-        let kt = s_chol.solve(&pxz.transpose());
-        let dx = kt.tr_mul(&nu);
-        let p = self.p - pxz * kt;
+        // Uᵀ = L⁻¹ Pxzᵀ (M × N_ERR).
+        let Some(ut) = l.solve_lower_triangular(&pxz.transpose()) else {
+            return Err(self.fail(EstimatorError::NotPositiveDefinite { stage }));
+        };
+        let dx = ut.tr_mul(&w);
+        let mut p = self.p;
+        for c in 0..N_ERR {
+            for r in c..N_ERR {
+                let v = p[(r, c)] - ut.column(r).dot(&ut.column(c));
+                p[(r, c)] = v;
+                p[(c, r)] = v;
+            }
+        }
         let x = self.x.boxplus(&dx);
         if !x.is_finite() || !p.iter().all(|v| v.is_finite()) {
             return Err(self.fail(EstimatorError::NonFiniteState { stage }));
         }
         self.x = x;
-        self.p = (p + p.transpose()) * 0.5;
+        self.p = p;
         self.source_counters(source).accepted += 1;
         Ok(UpdateOutcome::Fused { nis, dim })
     }
@@ -463,5 +513,112 @@ pub(crate) fn validate_odometry(
     if !finite || (n - 1.0).abs() > 1e-3 {
         return Err(EstimatorError::InvalidInput { what: "odometry" });
     }
-    Ok(nalgebra::UnitQuaternion::new_normalize(odom.q_wb.into_inner()))
+    Ok(nalgebra::UnitQuaternion::new_normalize(
+        odom.q_wb.into_inner(),
+    ))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::estimator::state::idx;
+    use nalgebra::{UnitQuaternion, Vector2};
+
+    fn running() -> WindForceFilter {
+        let cfg =
+            Config::from_toml_str(include_str!("../../config/hexarotor.toml"), "h.toml").unwrap();
+        let mut f = WindForceFilter::new(&cfg).unwrap();
+        f.initialize(
+            0,
+            &Odometry {
+                p_w: Vector3::zeros(),
+                q_wb: UnitQuaternion::identity(),
+                v_w: Vector3::zeros(),
+                omega_b: Vector3::zeros(),
+            },
+        )
+        .unwrap();
+        f
+    }
+
+    #[test]
+    fn cholesky_failure_in_each_stage_is_reported_then_reset_recovers() {
+        let u = ControlInput {
+            f_cmd: 12.85,
+            tau_cmd_b: Vector3::zeros(),
+        };
+        let mut w = WhiskerAngles::default();
+        w.theta[0] = Some(Vector2::zeros());
+        let odom = Odometry {
+            p_w: Vector3::zeros(),
+            q_wb: UnitQuaternion::identity(),
+            v_w: Vector3::zeros(),
+            omega_b: Vector3::zeros(),
+        };
+        for stage in ["predict", "whiskers", "airflow"] {
+            let mut f = running();
+            // Force an indefinite covariance (not reachable through the public API).
+            f.p = -Covariance::identity();
+            let r = match stage {
+                "predict" => f.predict_to(10_000, &u).map(|_| UpdateOutcome::Skipped),
+                "whiskers" => f.update_whiskers(0, &w),
+                _ => f.update_airflow(
+                    0,
+                    &AirflowMeasurement {
+                        v_air_b: Vector3::zeros(),
+                        sigma: None,
+                    },
+                ),
+            };
+            assert_eq!(r, Err(EstimatorError::NotPositiveDefinite { stage }));
+            assert_eq!(f.status(), FilterStatus::Diverged);
+            assert_eq!(f.counters().numerical_failures, 1);
+            assert_eq!(f.predict_to(20_000, &u), Err(EstimatorError::Diverged));
+            f.reset();
+            assert_eq!(
+                f.update_odometry(30_000, &odom).unwrap(),
+                UpdateOutcome::Initialized
+            );
+            f.predict_to(40_000, &u).unwrap();
+            assert!(matches!(
+                f.update_whiskers(40_000, &w).unwrap(),
+                UpdateOutcome::Fused { dim: 2, .. }
+            ));
+        }
+        // An innovation covariance that is not PD (odometry: S = H P Hᵀ + R with P ≪ −R).
+        let mut f = running();
+        f.p = -Covariance::identity();
+        assert_eq!(
+            f.update_odometry(0, &odom),
+            Err(EstimatorError::NotPositiveDefinite { stage: "odometry" })
+        );
+    }
+
+    #[test]
+    fn initial_covariance_follows_the_configuration() {
+        let f = running();
+        let p = f.covariance();
+        assert!((p[(idx::F_TOUCH, idx::F_TOUCH)] - 4.0).abs() < 1e-12); // p0_f_touch = 2 N
+        assert!((p[(idx::V_WIND + 2, idx::V_WIND + 2)] - 4.0).abs() < 1e-12); // 2 m/s
+        assert!((p[(idx::P, idx::P)] - 1e-4).abs() < 1e-12); // r_position = 0.01 m
+        assert_eq!(p[(idx::P, idx::V)], 0.0);
+    }
+
+    #[test]
+    fn process_noise_grows_the_random_walks_by_q_squared_dt() {
+        let mut f = running();
+        let u = ControlInput {
+            f_cmd: 1.31 * 9.80665,
+            tau_cmd_b: Vector3::zeros(),
+        };
+        let before = *f.covariance();
+        f.predict_to(50_000, &u).unwrap();
+        let after = f.covariance();
+        // f_touch and v_wind are decoupled random walks at hover with zero airflow
+        // (the drag's derivative is μ1 there, small over 50 ms): growth q² dt.
+        let d_touch = after[(idx::F_TOUCH, idx::F_TOUCH)] - before[(idx::F_TOUCH, idx::F_TOUCH)];
+        assert!((d_touch - 0.25 * 0.05).abs() < 1e-9, "{d_touch}");
+        let d_wind = after[(idx::V_WIND, idx::V_WIND)] - before[(idx::V_WIND, idx::V_WIND)];
+        assert!((d_wind - 0.25 * 0.05).abs() < 1e-9, "{d_wind}");
+    }
 }

@@ -27,6 +27,6 @@ mod types;
 pub mod ut;
 mod whiskers;
 
+pub use crate::model::ControlInput;
 pub use filter::{WindForceFilter, MAX_PREDICT_US};
 pub use types::*;
-pub use crate::model::ControlInput;

@@ -2,11 +2,12 @@
 //! autopilot's estimator (the paper's `z_odometry`), fused with the linear Kalman update
 //! the paper prescribes. The attitude enters in error-state form: its innovation is the
 //! GRP of `q̂⁻¹ ⊗ q_meas`, which the error state observes directly, so H is a selection
-//! of the p, δp, v, ω blocks. Joseph-form covariance update.
+//! of the p, δp, v, ω blocks: `P Hᵀ` and `H P Hᵀ` are block selections, and the gain
+//! update is the shared square-root-gain form ([`WindForceFilter::gain_update`]).
 
 use super::attitude::attitude_difference;
 use super::filter::{validate_odometry, Source, WindForceFilter};
-use super::state::{idx, Covariance, N_ERR};
+use super::state::{idx, N_ERR};
 use super::types::{EstimatorError, Odometry, UpdateOutcome};
 use nalgebra::{SMatrix, SVector};
 
@@ -41,10 +42,12 @@ impl WindForceFilter {
 
         // Innovation in measurement order (p, δp, v, ω).
         let mut nu = SVector::<f64, 12>::zeros();
-        nu.fixed_rows_mut::<3>(0).copy_from(&(odom.p_w - self.x.p_w));
+        nu.fixed_rows_mut::<3>(0)
+            .copy_from(&(odom.p_w - self.x.p_w));
         nu.fixed_rows_mut::<3>(3)
             .copy_from(&attitude_difference(&q_meas, &self.x.q_wb));
-        nu.fixed_rows_mut::<3>(6).copy_from(&(odom.v_w - self.x.v_w));
+        nu.fixed_rows_mut::<3>(6)
+            .copy_from(&(odom.v_w - self.x.v_w));
         nu.fixed_rows_mut::<3>(9)
             .copy_from(&(odom.omega_b - self.x.omega_b));
 
@@ -61,38 +64,6 @@ impl WindForceFilter {
             let mut blk = s.fixed_rows_mut::<3>(3 * j);
             blk += rows;
         }
-        let s = (s + s.transpose()) * 0.5;
-        let Some(s_chol) = s.cholesky() else {
-            return Err(self.fail(EstimatorError::NotPositiveDefinite { stage: "odometry" }));
-        };
-        let nis = s_chol.solve(&nu).dot(&nu);
-        let threshold = self.gate_threshold(12);
-        if !nis.is_finite() || nis > threshold {
-            self.counters.odometry.rejected_gate += 1;
-            tracing::debug!(nis, threshold, "odometry gated");
-            return Ok(UpdateOutcome::Gated {
-                nis,
-                threshold,
-                dim: 12,
-            });
-        }
-        let k = s_chol.solve(&pht.transpose()).transpose();
-        let dx = k * nu;
-        // Joseph form: P = (I − K H) P (I − K H)ᵀ + K R Kᵀ.
-        let mut a = Covariance::identity();
-        for (j, &b) in OBSERVED.iter().enumerate() {
-            let mut cols = a.fixed_columns_mut::<3>(b);
-            cols -= k.fixed_columns::<3>(3 * j);
-        }
-        let kr = k * SMatrix::<f64, 12, 12>::from_diagonal(&self.r_odometry);
-        let p = a * self.p * a.transpose() + kr * k.transpose();
-        let x = self.x.boxplus(&dx);
-        if !x.is_finite() || !p.iter().all(|v| v.is_finite()) {
-            return Err(self.fail(EstimatorError::NonFiniteState { stage: "odometry" }));
-        }
-        self.x = x;
-        self.p = (p + p.transpose()) * 0.5;
-        self.counters.odometry.accepted += 1;
-        Ok(UpdateOutcome::Fused { nis, dim: 12 })
+        self.gain_update(Source::Odometry, &pht, &s, &nu, 12)
     }
 }

@@ -25,57 +25,95 @@ pub struct ProcessModel {
     pub drag: DragModel,
 }
 
+/// The rotational part of one RK4 step: it depends only on (q, ω, τ), so sigma points
+/// that share the mean's attitude and rate share it too.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RotationStep {
+    /// Body z axis in the world at the four RK4 stages (thrust direction is −z).
+    pub z_w: [Vector3<f64>; 4],
+    /// Attitude at the end of the step.
+    pub q_end: UnitQuaternion<f64>,
+    /// Angular rate at the end of the step.
+    pub omega_end: Vector3<f64>,
+}
+
+/// Third column of the rotation matrix of `q` (the body z axis in the world).
+#[inline]
+fn body_z(q: &UnitQuaternion<f64>) -> Vector3<f64> {
+    let (w, x, y, z) = (q.w, q.i, q.j, q.k);
+    Vector3::new(
+        2.0 * (x * z + w * y),
+        2.0 * (y * z - w * x),
+        1.0 - 2.0 * (x * x + y * y),
+    )
+}
+
 impl ProcessModel {
+    /// Rotational RK4 step of length `h` [s] from (q, ω) under torque τ.
     #[inline]
-    fn accel(&self, q: &UnitQuaternion<f64>, v: &Vector3<f64>, x: &State, f_cmd: f64) -> Vector3<f64> {
-        let f_drag = self.drag.force_w(&x.v_wind_w, v);
-        self.body
-            .linear_acceleration_w(q, f_cmd, &f_drag, &x.f_touch_w)
-    }
-
-    /// One RK4 step of length `h` [s].
-    #[inline]
-    pub fn step(&self, x: &State, u: &ControlInput, h: f64) -> State {
-        let tau = &u.tau_cmd_b;
-        let f = u.f_cmd;
-        let (q0, v0, w0) = (&x.q_wb, &x.v_w, &x.omega_b);
-
+    pub fn rotation_step(
+        &self,
+        q0: &UnitQuaternion<f64>,
+        w0: &Vector3<f64>,
+        tau: &Vector3<f64>,
+        h: f64,
+    ) -> RotationStep {
         let w1 = *w0;
         let kw1 = self.body.angular_acceleration_b(&w1, tau);
-        let kv1 = self.accel(q0, v0, x, f);
-
         let w2 = w0 + kw1 * (0.5 * h);
-        let q2 = q0 * exp_rotation_vector(&(w1 * (0.5 * h)));
-        let v2 = v0 + kv1 * (0.5 * h);
         let kw2 = self.body.angular_acceleration_b(&w2, tau);
-        let kv2 = self.accel(&q2, &v2, x, f);
-
         let w3 = w0 + kw2 * (0.5 * h);
-        let q3 = q0 * exp_rotation_vector(&(w2 * (0.5 * h)));
-        let v3 = v0 + kv2 * (0.5 * h);
         let kw3 = self.body.angular_acceleration_b(&w3, tau);
-        let kv3 = self.accel(&q3, &v3, x, f);
-
         let w4 = w0 + kw3 * h;
-        let q4 = q0 * exp_rotation_vector(&(w3 * h));
-        let v4 = v0 + kv3 * h;
         let kw4 = self.body.angular_acceleration_b(&w4, tau);
-        let kv4 = self.accel(&q4, &v4, x, f);
-
+        let q2 = q0 * exp_rotation_vector(&(w1 * (0.5 * h)));
+        let q3 = q0 * exp_rotation_vector(&(w2 * (0.5 * h)));
+        let q4 = q0 * exp_rotation_vector(&(w3 * h));
         let s = h / 6.0;
         let w_end = w0 + (kw1 + (kw2 + kw3) * 2.0 + kw4) * s;
         // Rotation vector of the step: ∫ω dt plus the coning term of the rotation-vector
         // equation φ̇ = ω + ½ φ × ω, (h²/12) ω_start × ω_end for a linearly varying rate.
         let phi = (w1 + (w2 + w3) * 2.0 + w4) * s + w1.cross(&w_end) * (h * h / 12.0);
         let q = q0 * exp_rotation_vector(&phi);
+        RotationStep {
+            z_w: [body_z(q0), body_z(&q2), body_z(&q3), body_z(&q4)],
+            q_end: UnitQuaternion::new_normalize(q.into_inner()),
+            omega_end: w_end,
+        }
+    }
+
+    /// Translational RK4 step of length `h` given the step's rotation.
+    #[inline]
+    pub fn translation_step(&self, x: &State, rot: &RotationStep, f_cmd: f64, h: f64) -> State {
+        let inv_m = 1.0 / self.body.mass;
+        let g = self.body.gravity_w();
+        // Everything but the drag is known at each stage.
+        let base = |k: usize| (x.f_touch_w - rot.z_w[k] * f_cmd) * inv_m + g;
+        let acc = |k: usize, v: &Vector3<f64>| base(k) + self.drag.force_w(&x.v_wind_w, v) * inv_m;
+        let v0 = x.v_w;
+        let kv1 = acc(0, &v0);
+        let v2 = v0 + kv1 * (0.5 * h);
+        let kv2 = acc(1, &v2);
+        let v3 = v0 + kv2 * (0.5 * h);
+        let kv3 = acc(2, &v3);
+        let v4 = v0 + kv3 * h;
+        let kv4 = acc(3, &v4);
+        let s = h / 6.0;
         State {
             p_w: x.p_w + (v0 + (v2 + v3) * 2.0 + v4) * s,
-            q_wb: UnitQuaternion::new_normalize(q.into_inner()),
+            q_wb: rot.q_end,
             v_w: v0 + (kv1 + (kv2 + kv3) * 2.0 + kv4) * s,
-            omega_b: w_end,
+            omega_b: rot.omega_end,
             f_touch_w: x.f_touch_w,
             v_wind_w: x.v_wind_w,
         }
+    }
+
+    /// One RK4 step of length `h` [s].
+    #[inline]
+    pub fn step(&self, x: &State, u: &ControlInput, h: f64) -> State {
+        let rot = self.rotation_step(&x.q_wb, &x.omega_b, &u.tau_cmd_b, h);
+        self.translation_step(x, &rot, u.f_cmd, h)
     }
 
     /// Propagates over `dt_us` µs with the input held constant, in
@@ -89,6 +127,28 @@ impl ProcessModel {
             s = self.step(&s, u, h);
         }
         s
+    }
+
+    /// Propagates a set of sigma points together over `dt_us`; points whose attitude and
+    /// rate equal those of point 0 reuse its rotational step (bit-identical to propagating
+    /// them alone).
+    pub fn propagate_set(&self, xs: &mut [State], u: &ControlInput, dt_us: u64) {
+        let n = substeps(dt_us);
+        let h = dt_us as f64 * 1e-6 / n as f64;
+        for _ in 0..n {
+            let Some(center) = xs.first().copied() else {
+                return;
+            };
+            let rot0 = self.rotation_step(&center.q_wb, &center.omega_b, &u.tau_cmd_b, h);
+            for x in xs.iter_mut() {
+                let rot = if x.q_wb == center.q_wb && x.omega_b == center.omega_b {
+                    rot0
+                } else {
+                    self.rotation_step(&x.q_wb, &x.omega_b, &u.tau_cmd_b, h)
+                };
+                *x = self.translation_step(x, &rot, u.f_cmd, h);
+            }
+        }
     }
 }
 
@@ -182,10 +242,31 @@ mod tests {
     }
 
     #[test]
+    fn set_propagation_equals_one_by_one() {
+        let m = model();
+        let u = ControlInput {
+            f_cmd: 14.0,
+            tau_cmd_b: Vector3::new(0.02, -0.01, 0.005),
+        };
+        let x = start();
+        let mut other = x;
+        other.v_wind_w.x += 1.0; // shares the rotation
+        let mut third = x;
+        third.omega_b.y += 0.3; // does not
+        let mut set = [x, other, third];
+        m.propagate_set(&mut set, &u, 30_000);
+        for (a, b) in set.iter().zip([x, other, third]) {
+            assert_eq!(*a, m.propagate(&b, &u, 30_000));
+        }
+    }
+
+    #[test]
     fn constant_axis_rotation_is_exact() {
         let m = model();
-        let mut x = State::default();
-        x.omega_b = Vector3::new(0.0, 0.0, 2.0);
+        let x = State {
+            omega_b: Vector3::new(0.0, 0.0, 2.0),
+            ..State::default()
+        };
         let u = ControlInput {
             f_cmd: m.body.mass * m.body.gravity,
             tau_cmd_b: Vector3::zeros(),

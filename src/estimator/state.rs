@@ -23,15 +23,21 @@ pub const N_SIGMA: usize = 2 * N_ERR + 1;
 pub const N_NOMINAL: usize = 19;
 
 /// Start index of each 3-vector block in the error state.
+///
+/// The rotational blocks come first on purpose: the Cholesky factor of P is lower
+/// triangular, so the sigma points spread along the later columns leave attitude and
+/// angular rate at the mean, and since the rotational dynamics depend on nothing else
+/// the prediction integrates them once for all those points
+/// ([`super::propagate::ProcessModel`]). Correctness does not depend on the order.
 pub mod idx {
-    /// Position `p_w` [m].
-    pub const P: usize = 0;
     /// Attitude error `δp` (GRP, body side) [rad for small errors].
-    pub const ATT: usize = 3;
-    /// Velocity `v_w` [m/s].
-    pub const V: usize = 6;
+    pub const ATT: usize = 0;
     /// Angular rate `omega_b` [rad/s].
-    pub const OMEGA: usize = 9;
+    pub const OMEGA: usize = 3;
+    /// Position `p_w` [m].
+    pub const P: usize = 6;
+    /// Velocity `v_w` [m/s].
+    pub const V: usize = 9;
     /// Interaction force `f_touch_w` [N].
     pub const F_TOUCH: usize = 12;
     /// Wind `v_wind_w` [m/s].
@@ -104,7 +110,11 @@ impl State {
     pub fn boxminus(&self, other: &State) -> ErrorVector {
         let mut dx = ErrorVector::zeros();
         set_block(&mut dx, idx::P, &(self.p_w - other.p_w));
-        set_block(&mut dx, idx::ATT, &attitude_difference(&self.q_wb, &other.q_wb));
+        set_block(
+            &mut dx,
+            idx::ATT,
+            &attitude_difference(&self.q_wb, &other.q_wb),
+        );
         set_block(&mut dx, idx::V, &(self.v_w - other.v_w));
         set_block(&mut dx, idx::OMEGA, &(self.omega_b - other.omega_b));
         set_block(&mut dx, idx::F_TOUCH, &(self.f_touch_w - other.f_touch_w));
@@ -196,7 +206,9 @@ mod tests {
             f_touch_w: Vector3::new(4.0, 0.0, -1.0),
             v_wind_w: Vector3::new(3.0, 1.0, 0.0),
         };
-        let dx = ErrorVector::from_fn(|i, _| 0.01 * (i as f64 + 1.0) * if i % 2 == 0 { 1.0 } else { -1.0 });
+        let dx = ErrorVector::from_fn(|i, _| {
+            0.01 * (i as f64 + 1.0) * if i % 2 == 0 { 1.0 } else { -1.0 }
+        });
         let y = x.boxplus(&dx);
         assert!((y.boxminus(&x) - dx).norm() < 1e-13);
         assert!(x.boxminus(&x).norm() == 0.0);
@@ -214,7 +226,14 @@ mod tests {
     #[test]
     fn layout_blocks_are_disjoint_and_cover_the_error_state() {
         let mut seen = [false; N_ERR];
-        for s in [idx::P, idx::ATT, idx::V, idx::OMEGA, idx::F_TOUCH, idx::V_WIND] {
+        for s in [
+            idx::P,
+            idx::ATT,
+            idx::V,
+            idx::OMEGA,
+            idx::F_TOUCH,
+            idx::V_WIND,
+        ] {
             for k in 0..3 {
                 assert!(!seen[s + k]);
                 seen[s + k] = true;

@@ -11,17 +11,15 @@
 //! whiskers and body airflow at 50 Hz, at offsets from the control ticks so the filter is
 //! used asynchronously.
 
+use super::attitude::exp_rotation_vector;
 use super::propagate::ProcessModel;
 use super::state::State;
 use super::types::{
     AirflowMeasurement, EstimatorError, Odometry, UpdateOutcome, WhiskerAngles, MAX_WHISKERS,
 };
 use super::WindForceFilter;
-use super::attitude::exp_rotation_vector;
 use crate::config::Config;
-use crate::model::{
-    relative_airflow_b, ControlInput, DragModel, RigidBody, WhiskerGeometry,
-};
+use crate::model::{relative_airflow_b, ControlInput, DragModel, RigidBody, WhiskerGeometry};
 use nalgebra::{Matrix3, UnitQuaternion, Vector2, Vector3};
 
 /// A small deterministic random number generator (SplitMix64 with Box–Muller normals),
@@ -290,7 +288,7 @@ impl SyntheticRun {
     pub fn events(&mut self) -> [Option<Event>; 4] {
         let t = self.t_us;
         let mut out = [None; 4];
-        if t % CONTROL_PERIOD_US == 0 {
+        if t.is_multiple_of(CONTROL_PERIOD_US) {
             self.u = self.control();
             out[0] = Some(Event::Control(t, self.u));
         }
@@ -301,8 +299,7 @@ impl SyntheticRun {
             out[2] = Some(Event::Whiskers(t, self.whisker_sample()));
         }
         if self.scenario.airflow && t % WHISKER_PERIOD_US == 13_000 {
-            let v = self.truth().v_air_b
-                + self.noise(&self.r_airflow.clone());
+            let v = self.truth().v_air_b + self.noise(&self.r_airflow.clone());
             out[3] = Some(Event::Airflow(
                 t,
                 AirflowMeasurement {
@@ -437,7 +434,10 @@ mod tests {
         }
         let mean = s / n as f64;
         let var = s2 / n as f64 - mean * mean;
-        assert!(mean.abs() < 0.01 && (var - 1.0).abs() < 0.01, "{mean} {var}");
+        assert!(
+            mean.abs() < 0.01 && (var - 1.0).abs() < 0.01,
+            "{mean} {var}"
+        );
         let mut a = Rng::new(42);
         let mut b = Rng::new(42);
         assert_eq!(a.next_u64(), b.next_u64());
@@ -445,8 +445,8 @@ mod tests {
 
     #[test]
     fn controller_holds_hover_against_wind_and_touch() {
-        let cfg = Config::from_toml_str(include_str!("../../config/hexarotor.toml"), "h.toml")
-            .unwrap();
+        let cfg =
+            Config::from_toml_str(include_str!("../../config/hexarotor.toml"), "h.toml").unwrap();
         let sc = Scenario {
             wind_w: Vector3::new(3.0, 0.0, 0.0),
             touch_w: Vector3::new(0.0, 4.0, 0.0),
@@ -459,9 +459,17 @@ mod tests {
             run.advance();
         }
         let t = run.truth();
-        assert!((t.state.p_w - Vector3::new(0.0, 0.0, -2.0)).norm() < 0.05, "{}", t.state.p_w);
+        assert!(
+            (t.state.p_w - Vector3::new(0.0, 0.0, -2.0)).norm() < 0.05,
+            "{}",
+            t.state.p_w
+        );
         assert!(t.state.v_w.norm() < 0.02, "{}", t.state.v_w);
         // Hovering in 3 m/s wind: drag 0.2·3 + 0.07·9 = 1.23 N along +x.
-        assert!((t.f_drag_w - Vector3::new(1.23, 0.0, 0.0)).norm() < 0.1, "{}", t.f_drag_w);
+        assert!(
+            (t.f_drag_w - Vector3::new(1.23, 0.0, 0.0)).norm() < 0.1,
+            "{}",
+            t.f_drag_w
+        );
     }
 }

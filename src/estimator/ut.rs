@@ -168,7 +168,12 @@ mod tests {
 
     #[test]
     fn weights_sum_to_one() {
-        for &(a, b, k) in &[(0.5, 2.0, 0.0), (1.0, 2.0, 0.0), (1e-3, 2.0, 1.0), (1.0, 0.0, 3.0)] {
+        for &(a, b, k) in &[
+            (0.5, 2.0, 0.0),
+            (1.0, 2.0, 0.0),
+            (1e-3, 2.0, 1.0),
+            (1.0, 0.0, 3.0),
+        ] {
             let w = UtWeights::new(18, a, b, k).unwrap();
             let sum_m = w.wm0 + 36.0 * w.wi;
             assert!((sum_m - 1.0).abs() < 1e-9, "{sum_m}");
@@ -224,7 +229,11 @@ mod tests {
         )
         .unwrap();
         assert!((r.mean[0] - s2).abs() < 1e-12);
-        assert!((r.cov[(0, 0)] - 2.0 * s2 * s2).abs() < 1e-12, "{}", r.cov[(0, 0)]);
+        assert!(
+            (r.cov[(0, 0)] - 2.0 * s2 * s2).abs() < 1e-12,
+            "{}",
+            r.cov[(0, 0)]
+        );
     }
 
     #[test]

@@ -122,12 +122,7 @@ mod tests {
             Vector3::new(1.0, 0.0, 0.0).cross(&Vector3::new(0.0, 0.0, -1.0)),
             Vector3::new(1.0, 0.0, 0.0),
         ]);
-        let v_s = airflow_at_whisker_s(
-            &Vector3::new(-2.0, 0.0, 0.0),
-            &Vector3::zeros(),
-            &r,
-            &r_bs,
-        );
+        let v_s = airflow_at_whisker_s(&Vector3::new(-2.0, 0.0, 0.0), &Vector3::zeros(), &r, &r_bs);
         assert!((v_s - Vector3::new(0.0, 0.0, -2.0)).norm() < 1e-12, "{v_s}");
     }
 }

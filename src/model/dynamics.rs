@@ -80,8 +80,8 @@ mod tests {
     use crate::config::Config;
 
     fn body() -> RigidBody {
-        let cfg = Config::from_toml_str(include_str!("../../config/hexarotor.toml"), "h.toml")
-            .unwrap();
+        let cfg =
+            Config::from_toml_str(include_str!("../../config/hexarotor.toml"), "h.toml").unwrap();
         RigidBody::from_config(&cfg)
     }
 
@@ -154,7 +154,10 @@ mod tests {
         let w = Vector3::new(1.0, 0.0, 2.0);
         let a = rb.angular_acceleration_b(&w, &Vector3::zeros());
         // ω × Jω = (1,0,2) × (0.015, 0, 0.054) = (0, 0.015·2 − 0.054·1, 0) = (0, −0.024, 0)
-        assert!((a - Vector3::new(0.0, 0.024 / 0.015, 0.0)).norm() < 1e-9, "{a}");
+        assert!(
+            (a - Vector3::new(0.0, 0.024 / 0.015, 0.0)).norm() < 1e-9,
+            "{a}"
+        );
     }
 
     #[test]

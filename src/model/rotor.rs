@@ -255,7 +255,11 @@ mod tests {
         let weight = c.vehicle.mass * c.vehicle.gravity;
         let u = m.throttle_for_thrust(0, weight / 6.0);
         let out = m.mix(&[u; 6]).unwrap();
-        assert!((out.input.f_cmd - weight).abs() < 1e-9, "{}", out.input.f_cmd);
+        assert!(
+            (out.input.f_cmd - weight).abs() < 1e-9,
+            "{}",
+            out.input.f_cmd
+        );
         assert!(out.input.tau_cmd_b.norm() < 1e-6, "{}", out.input.tau_cmd_b);
         assert_eq!(out.clamped_mask, 0);
     }

@@ -147,7 +147,10 @@ mod tests {
         // And the identification formula recovers c.
         let c_back = lumped_coefficient(&literal, &v).unwrap();
         assert!((c_back - c).abs() < 1e-12 * c);
-        assert_eq!(lumped_coefficient(&literal, &Vector3::new(0.0, 0.0, 3.0)), None);
+        assert_eq!(
+            lumped_coefficient(&literal, &Vector3::new(0.0, 0.0, 3.0)),
+            None
+        );
     }
 
     #[test]
