@@ -6,6 +6,6 @@
 #![warn(missing_docs)]
 
 pub mod config;
-pub mod sensor;
 pub mod estimator;
 pub mod model;
+pub mod sensor;
