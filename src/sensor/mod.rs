@@ -5,7 +5,7 @@
 pub mod bus;
 pub mod linux;
 pub mod mlx90393;
-pub mod settings;
 pub mod sampler;
+pub mod settings;
 pub mod tca9548a;
 pub mod whisker;

@@ -9,9 +9,11 @@
 //! therefore rejected for exactly k = ⌈log(S/T) / log(1/(1−α))⌉ samples (0 if S ≤ T) and
 //! accepted from the (k+1)-th sample on: with the defaults α = 0.5, T = 2000 µT a step of
 //! up to 4 mT is accepted on the 2nd sample, up to 8 mT on the 3rd, up to 16 mT on the
-//! 4th ([`OutlierFilter::rejections_for_step`]). An isolated spike is rejected and
-//! leaves the filter within α·S of the true value, so the next genuine reading passes
-//! as long as α·S ≤ T.
+//! 4th ([`OutlierFilter::rejections_for_step`]). An isolated spike of size S is
+//! rejected; it pulls the filter by α·S, so the genuine readings after it are rejected
+//! while α(1−α)^(j−1)·S > T: a spike up to T/α (4 mT) costs no genuine reading, a 20 mT
+//! spike costs three ([`OutlierFilter::rejections_after_spike`]). Rejections are
+//! counted per sensor.
 //!
 //! # Health
 //! A reading fails on a bus error, a chip ERROR bit, an unexpected chip reset, saturated
@@ -73,6 +75,18 @@ impl OutlierFilter {
     /// The low-pass filtered field [µT].
     pub fn lowpass(&self) -> Option<Vector3<f64>> {
         self.lowpass
+    }
+
+    /// Number of genuine readings rejected after an isolated spike of size `spike_ut`
+    /// (from a settled filter): the smallest j ≥ 0 with α(1−α)^j·S ≤ T.
+    pub fn rejections_after_spike(&self, spike_ut: f64) -> u32 {
+        let mut d = self.alpha * spike_ut.abs();
+        let mut j = 0;
+        while d > self.threshold_ut && j < 1000 {
+            d *= 1.0 - self.alpha;
+            j += 1;
+        }
+        j
     }
 
     /// Forgets the filter state (after a sensor recovers).
@@ -600,10 +614,17 @@ impl Calibration {
             message: e.to_string(),
         })?;
         for s in &c.sensors {
-            if !s.theta_offset_rad.iter().all(|x| x.is_finite() && x.abs() < 1.0) {
+            if !s
+                .theta_offset_rad
+                .iter()
+                .all(|x| x.is_finite() && x.abs() < 1.0)
+            {
                 return Err(CalibrationError::Parse {
                     path: path.to_path_buf(),
-                    message: format!("sensor {}: theta_offset_rad must be finite and < 1 rad", s.id),
+                    message: format!(
+                        "sensor {}: theta_offset_rad must be finite and < 1 rad",
+                        s.id
+                    ),
                 });
             }
         }
