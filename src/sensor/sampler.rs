@@ -263,6 +263,23 @@ impl<I2C: I2c, T: Timebase> Sampler<I2C, T> {
         Duration::from_nanos(u64::try_from(ns).unwrap_or(u64::MAX))
     }
 
+    /// Brings every chip up (EX, RT, configure) before the first cycle, so that the
+    /// schedule starts clean; a chip that fails counts one failure and is retried by
+    /// [`cycle`](Self::cycle) with the usual back-off.
+    pub fn init_all(&mut self) {
+        let chip = self.chip;
+        for slot in &mut self.slots {
+            let mut delay = TimebaseDelay(&mut self.timebase);
+            match slot.driver.init(chip, &mut delay) {
+                Ok(()) => slot.initialized = true,
+                Err(e) => {
+                    tracing::warn!(sensor = slot.channel.id(), error = %e, "whisker chip init failed");
+                    slot.channel.failed(self.cycle, Fault::from_driver(&e));
+                }
+            }
+        }
+    }
+
     /// Runs one cycle: waits for its scheduled start, samples every due sensor and
     /// returns the event.
     pub fn cycle(&mut self) -> WhiskerEvent {
@@ -271,8 +288,8 @@ impl<I2C: I2c, T: Timebase> Sampler<I2C, T> {
         let period_ns = self.period.as_nanos().max(1);
         let mut scheduled = t0 + self.slot_offset(self.cycle);
         if now > scheduled + self.period {
-            // Late by more than a period: skip the missed slots.
-            let behind = ((now - scheduled).as_nanos() / period_ns) as u64;
+            // Late by more than a period: skip to the next slot, counting the missed ones.
+            let behind = (now - scheduled).as_nanos().div_ceil(period_ns) as u64;
             self.stats.overruns += behind;
             self.cycle += behind;
             scheduled = t0 + self.slot_offset(self.cycle);
@@ -356,6 +373,7 @@ impl<I2C: I2c, T: Timebase> Sampler<I2C, T> {
     /// Runs cycles until `stop` is set or the receiver is gone; full channel → the
     /// event is dropped and counted.
     pub fn run(mut self, tx: SyncSender<WhiskerEvent>, stop: Arc<AtomicBool>) -> SamplerStats {
+        self.init_all();
         while !stop.load(Ordering::Relaxed) {
             let ev = self.cycle();
             match tx.try_send(ev) {

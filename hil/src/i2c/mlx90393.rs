@@ -169,9 +169,12 @@ impl ChipHandle {
     pub fn set_absent(&self, absent: bool) {
         self.lock().faults.absent = absent;
     }
-    /// A spontaneous reset (brown-out): registers reload, mode idle, RS reported next.
+    /// A spontaneous reset (brown-out): registers reload, mode idle, RS reported in the
+    /// next response. Takes effect at once (no busy period).
     pub fn spontaneous_reset(&self) {
-        self.lock().reset(0);
+        let mut st = self.lock();
+        st.reset(0);
+        st.busy_until_us = 0;
     }
     /// A volatile register's content (inspection, no bus traffic).
     pub fn register(&self, addr: u8) -> u16 {
