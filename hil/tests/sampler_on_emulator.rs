@@ -148,8 +148,8 @@ fn four_sensors_behind_a_mux_at_50_hz() {
     }
     assert_eq!(s.stats().overruns, 0);
     assert_eq!(s.stats().max_jitter_us, 0);
-    // Four channel switches per cycle (0→1→2→3→0…).
-    assert_eq!(bus.mux_selections(), 400);
+    // Bring-up: 4 selections; each cycle: SM pass 0→1→2→3 and RM pass 0→1→2→3 = 8.
+    assert_eq!(bus.mux_selections(), 4 + 8 * 100);
     for ch in s.channels() {
         assert_eq!(ch.health.counters.ok, 100);
         assert_eq!(ch.health.counters.errors(), 0);
