@@ -16,6 +16,27 @@ fn main() -> anyhow::Result<()> {
             );
             Ok(())
         }
-        _ => anyhow::bail!("usage: whiskerd check-config FILE"),
+        Some("sensors") => Ok(whiskerd::sensor::cli::sensors(&flag(&args, "--config")?)?),
+        Some("calibrate") => {
+            let out = args
+                .iter()
+                .position(|a| a == "--out")
+                .and_then(|i| args.get(i + 1))
+                .map(std::path::PathBuf::from);
+            whiskerd::sensor::cli::calibrate(&flag(&args, "--config")?, out)?;
+            Ok(())
+        }
+        _ => anyhow::bail!(
+            "usage: whiskerd check-config FILE | sensors --config FILE | calibrate --config FILE [--out FILE]"
+        ),
     }
+}
+
+/// The value after `name` (e.g. `--config FILE`).
+fn flag(args: &[String], name: &str) -> anyhow::Result<std::path::PathBuf> {
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1))
+        .map(std::path::PathBuf::from)
+        .with_context(|| format!("missing {name} FILE"))
 }

@@ -278,3 +278,80 @@ fn a_missing_bus_is_a_clear_error() {
     let e = r.err().unwrap().to_string();
     assert!(e.contains("whisker 0") && e.contains("/dev/i2c-1"), "{e}");
 }
+
+/// A timebase whose sleeps also let the "world" move: a few LSB of chip noise.
+struct NoisyWorld {
+    clock: SimClock,
+    chips: Vec<ChipHandle>,
+    base: Vec<[f64; 3]>,
+    k: u64,
+    wobble_rad: f64,
+}
+impl Timebase for NoisyWorld {
+    fn now(&self) -> Duration {
+        Duration::from_micros(hil::i2c::Clock::now_us(&self.clock))
+    }
+    fn sleep_until(&mut self, t: Duration) {
+        self.clock.advance_to_us(t.as_micros() as u64);
+        self.k += 1;
+        for (i, (chip, b)) in self.chips.iter().zip(&self.base).enumerate() {
+            // Deterministic pseudo-noise of ±1.5 µT, plus an optional rocking motion.
+            let n = (((self.k * 2654435761 + i as u64 * 97) % 7) as f64 - 3.0) * 0.5;
+            let rock = self.wobble_rad * (self.k as f64 * 0.37).sin() * b[2];
+            chip.set_field_ut([b[0] + n + rock, b[1] - n, b[2] + n]);
+        }
+    }
+}
+
+fn calibrate_on_emulator(
+    wobble_rad: f64,
+) -> (
+    Result<whiskerd::sensor::whisker::Calibration, whiskerd::sensor::cli::CliError>,
+    Vec<[f64; 3]>,
+) {
+    let c = config();
+    let clock = SimClock::new();
+    let (bus, chips) = emulated(&c, Arc::new(clock.clone()));
+    // Mounting imperfections: each rod rests slightly tilted.
+    let base: Vec<[f64; 3]> = c
+        .whiskers
+        .iter()
+        .enumerate()
+        .map(|(i, w)| {
+            field_for(
+                [0.01 * i as f64, -0.02 + 0.005 * i as f64],
+                9000.0,
+                w.magnet,
+            )
+        })
+        .collect();
+    let world = NoisyWorld {
+        clock,
+        chips,
+        base: base.clone(),
+        k: 0,
+        wobble_rad,
+    };
+    let mut s =
+        Sampler::from_config(&c, &[[0.0; 2]; 4], |_| Ok::<_, String>(bus.clone()), world).unwrap();
+    (whiskerd::sensor::cli::calibrate_with(&mut s, &c), base)
+}
+
+#[test]
+fn calibration_at_rest_finds_the_mounting_offsets() {
+    let (cal, _) = calibrate_on_emulator(0.0);
+    let cal = cal.unwrap();
+    assert_eq!(cal.samples, 100);
+    for (i, s) in cal.sensors.iter().enumerate() {
+        let want = [0.01 * i as f64, -0.02 + 0.005 * i as f64];
+        assert!((s.theta_offset_rad[0] - want[0]).abs() < 2e-4, "{s:?}");
+        assert!((s.theta_offset_rad[1] - want[1]).abs() < 2e-4, "{s:?}");
+    }
+}
+
+#[test]
+fn calibration_while_moving_is_rejected() {
+    let (cal, _) = calibrate_on_emulator(0.02);
+    let e = cal.unwrap_err().to_string();
+    assert!(e.contains("moved"), "{e}");
+}

@@ -3,6 +3,7 @@
 //! Linux `/dev/i2c-N`), and the whisker processing b → θ.
 
 pub mod bus;
+pub mod cli;
 pub mod linux;
 pub mod mlx90393;
 pub mod sampler;
