@@ -126,6 +126,25 @@ fn init_exits_resets_confirms_rs_and_configures() {
 }
 
 #[test]
+fn memory_recall_and_store() {
+    let mut dev = configured(
+        Config::default(),
+        default_words(),
+        &[
+            T::write_read(ADDR, vec![0xE0], vec![0x00]), // HS
+            T::write_read(ADDR, vec![0xD0], vec![0x00]), // HR
+            T::write_read(ADDR, vec![0xD0], vec![0x10]), // HR rejected
+        ],
+    );
+    dev.memory_store().unwrap();
+    assert!(!dev.needs_reconfigure());
+    dev.memory_recall().unwrap();
+    assert!(dev.needs_reconfigure());
+    assert!(matches!(dev.memory_recall(), Err(Error::Chip(s)) if s.error()));
+    destroy(dev);
+}
+
+#[test]
 fn reset_not_confirmed_without_rs() {
     let mut dev = new_i2c(&[
         T::write_read(ADDR, vec![0xF0], vec![0x00]),

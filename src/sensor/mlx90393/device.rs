@@ -140,6 +140,30 @@ impl<I2C: I2c> Mlx90393<I2C> {
         Ok(st)
     }
 
+    /// HR (memory recall): reloads the volatile registers from the non-volatile memory.
+    /// The driver's configuration is no longer guaranteed: it reconfigures before the
+    /// next measurement.
+    pub fn memory_recall(&mut self) -> Res<Status, I2C> {
+        if self.mode != Mode::Idle {
+            self.exit()?;
+        }
+        let mut r = [0u8; 1];
+        let st = self.command(&[cmd::HR], &mut r)?;
+        self.configured = false;
+        Ok(st)
+    }
+
+    /// HS (memory store): writes the volatile registers into the non-volatile memory,
+    /// so the current configuration survives resets and power cycles. Wears the
+    /// memory: for commissioning, not for every start.
+    pub fn memory_store(&mut self) -> Res<Status, I2C> {
+        if self.mode != Mode::Idle {
+            self.exit()?;
+        }
+        let mut r = [0u8; 1];
+        self.command(&[cmd::HS], &mut r)
+    }
+
     /// RT: resets the chip, waits [`RESET_WAIT_US`] and checks with a NOP that the chip
     /// reports the reset (RS bit). The registers are back at their stored values, so the
     /// chip needs [`configure`](Self::configure) again.
