@@ -369,3 +369,21 @@ fn calibration_file_round_trip_and_mismatch() {
     let e = Calibration::load("/nonexistent/cal.toml").unwrap_err();
     assert!(e.to_string().contains("/nonexistent/cal.toml"));
 }
+
+#[test]
+fn documented_default_gate_numbers() {
+    let s = SensorsConfig::default();
+    let f = OutlierFilter::new(s.outlier_threshold_ut, s.outlier_lowpass_alpha);
+    // Module docs: ≤ 1 mT at once, ≤ 2 mT on the 2nd, ≤ 4 mT on the 3rd, ≤ 8 mT on the 4th.
+    let k: Vec<u32> = [1000.0, 2000.0, 4000.0, 8000.0]
+        .iter()
+        .map(|&x| f.rejections_for_step(x))
+        .collect();
+    assert_eq!(k, [0, 1, 2, 3]);
+    assert_eq!(f.rejections_for_step(8001.0), 4);
+    // A 2 mT spike costs no genuine reading, a 20 mT spike four.
+    assert_eq!(f.rejections_after_spike(2000.0), 0);
+    assert_eq!(f.rejections_after_spike(20000.0), 4);
+    // Every 2 mT spike direction has a component above T.
+    assert!(2000.0 / 3f64.sqrt() > s.outlier_threshold_ut);
+}

@@ -12,7 +12,7 @@
 //! osr2 = 0                      # OSR2 0..=3
 //! dig_filt = 3                  # DIG_FILT 0..=7
 //! mux_address = 0x70            # TCA9548A address for sensors with i2c.mux_channel
-//! outlier_threshold_ut = 2000.0 # reject if any |b_i − lowpass_i| exceeds this [µT]
+//! outlier_threshold_ut = 1000.0 # reject if any |b_i − lowpass_i| exceeds this [µT]
 //! outlier_lowpass_alpha = 0.5   # low-pass gain per sample, (0, 1]
 //! fail_after = 5                # K consecutive failures mark a sensor failed
 //! retry_backoff_max_s = 2.0     # longest wait between retries of a failed sensor [s]
@@ -51,7 +51,8 @@ pub struct SensorsConfig {
     /// TCA9548A address for sensors with `i2c.mux_channel`, 0x70..=0x77. Default 0x70.
     pub mux_address: u8,
     /// Outlier gate: a reading is rejected if any component differs from its low-pass
-    /// value by more than this [µT]. Default 2000; > 0.
+    /// value by more than this [µT]. Default 1000 (a 2 mT corruption spike in any direction
+    /// has a component above it; a genuine 2 mT step passes on the 2nd sample); > 0.
     pub outlier_threshold_ut: f64,
     /// Low-pass gain α per sample (lp ← lp + α (b − lp)), (0, 1]. Default 0.5.
     pub outlier_lowpass_alpha: f64,
@@ -86,7 +87,7 @@ impl Default for SensorsConfig {
             osr2: 0,
             dig_filt: 3,
             mux_address: 0x70,
-            outlier_threshold_ut: 2000.0,
+            outlier_threshold_ut: 1000.0,
             outlier_lowpass_alpha: 0.5,
             fail_after: 5,
             retry_backoff_max_s: 2.0,

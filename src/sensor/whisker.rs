@@ -7,12 +7,14 @@
 //! more than the threshold T the reading is discarded, but the low-pass filter
 //! `lp ← lp + α (b − lp)` is updated anyway. A genuine step of size S in one component is
 //! therefore rejected for exactly k = ⌈log(S/T) / log(1/(1−α))⌉ samples (0 if S ≤ T) and
-//! accepted from the (k+1)-th sample on: with the defaults α = 0.5, T = 2000 µT a step of
-//! up to 4 mT is accepted on the 2nd sample, up to 8 mT on the 3rd, up to 16 mT on the
-//! 4th ([`OutlierFilter::rejections_for_step`]). An isolated spike of size S is
-//! rejected; it pulls the filter by α·S, so the genuine readings after it are rejected
-//! while α(1−α)^(j−1)·S > T: a spike up to T/α (4 mT) costs no genuine reading, a 20 mT
-//! spike costs three ([`OutlierFilter::rejections_after_spike`]). Rejections are
+//! accepted from the (k+1)-th sample on: with the defaults α = 0.5, T = 1000 µT a step of
+//! up to 1 mT is accepted at once, up to 2 mT on the 2nd sample, up to 4 mT on the 3rd,
+//! up to 8 mT on the 4th ([`OutlierFilter::rejections_for_step`]). An isolated spike of
+//! size S is rejected when a component exceeds T (a 2 mT spike in any direction has a
+//! component ≥ 2/√3 mT > T); it pulls the filter by α·S, so the genuine readings after it
+//! are rejected while α(1−α)^(j−1)·S > T: a spike up to T/α (2 mT) costs no genuine
+//! reading, a 20 mT spike costs four ([`OutlierFilter::rejections_after_spike`]).
+//! Rejections are
 //! counted per sensor.
 //!
 //! # Health
