@@ -355,3 +355,36 @@ fn calibration_while_moving_is_rejected() {
     let e = cal.unwrap_err().to_string();
     assert!(e.contains("moved"), "{e}");
 }
+
+#[test]
+fn stuck_chip_is_detected_only_while_the_vehicle_moves() {
+    let c = config();
+    assert_eq!(c.sensors.stuck_window, 25);
+    let (mut s, chips, _clock, _bus) = sim_sampler(&c);
+    let moving = s.moving_flag();
+    chips[3].set_stuck(true);
+    // Standing still: frozen words are indistinguishable from a quiet sensor.
+    for k in 0..40 {
+        set_all(&c, &chips, k);
+        assert_eq!(s.cycle().sensors[3].status, SampleStatus::Ok, "cycle {k}");
+    }
+    moving.store(true, std::sync::atomic::Ordering::Relaxed);
+    let mut first_stuck = None;
+    let mut failed_at = None;
+    for k in 40..80 {
+        set_all(&c, &chips, k);
+        let ev = s.cycle();
+        let smp = &ev.sensors[3];
+        if smp.status == SampleStatus::Fault(Fault::Stuck) && first_stuck.is_none() {
+            first_stuck = Some(k);
+        }
+        if smp.state == SensorState::Failed && failed_at.is_none() {
+            failed_at = Some(k);
+        }
+        // The other chips' fields change every cycle: never stuck.
+        assert_eq!(ev.sensors[0].status, SampleStatus::Ok);
+    }
+    // 25 identical readings while moving (cycles 40–64) → stuck at 64; K = 5 → failed at 68.
+    assert_eq!(first_stuck, Some(64));
+    assert_eq!(failed_at, Some(68));
+}
