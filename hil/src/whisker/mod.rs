@@ -102,7 +102,7 @@ pub struct WhiskerInputs<'a> {
     pub a_w: Vector3<f64>,
     /// Gravity in NED [m/s²], normally (0, 0, 9.80665).
     pub gravity_w: Vector3<f64>,
-    /// True thrust of each rotor [N], in the config's rotor order.
+    /// True thrust of each rotor \[N\], in the config's rotor order.
     pub rotor_thrust: &'a [f64],
     /// Wind (air velocity, turbulence included) in NED at each sensor's fins [m/s], in the
     /// config's whisker order, sampled at [`WhiskerArray::sensor_positions_w`].
@@ -114,13 +114,13 @@ pub struct WhiskerInputs<'a> {
 pub struct WhiskerTruth {
     /// The config's sensor id.
     pub id: u8,
-    /// The field the chip measures, in the chip frame [µT]: magnet + Earth field,
+    /// The field the chip measures, in the chip frame \[µT\]: magnet + Earth field,
     /// misalignment, noise and (if `corrupted`) a spike. This is what the emulated
     /// MLX90393 should report (it should not add noise of its own on top).
     pub b_chip_ut: Vector3<f64>,
-    /// The same without noise and spike [µT].
+    /// The same without noise and spike \[µT\].
     pub b_chip_clean_ut: Vector3<f64>,
-    /// True rod deflection (θx, θy) in S [rad] (rest offset included).
+    /// True rod deflection (θx, θy) in S \[rad\] (rest offset included).
     pub theta: Vector2<f64>,
     /// True deflection rate [rad/s].
     pub theta_dot: Vector2<f64>,
@@ -146,15 +146,15 @@ pub struct WhiskerSensorTruth {
     pub coeff_nominal: f64,
     /// Rotation S → B (R_B^S).
     pub q_bs: UnitQuaternion<f64>,
-    /// Pivot position in body FRD (r_S_b of the config) [m].
+    /// Pivot position in body FRD (r_S_b of the config) \[m\].
     pub r_pivot_b: Vector3<f64>,
-    /// Fins' rest position in body FRD [m] (where the wind is sampled).
+    /// Fins' rest position in body FRD \[m\] (where the wind is sampled).
     pub r_fins_b: Vector3<f64>,
     /// Magnet polarity: +1 north up, −1 south up.
     pub polarity: f64,
     /// Rotation chip → S.
     pub r_sc: Rotation3<f64>,
-    /// Chip misalignment rotation vector [rad] (after the 180° turn about z_S).
+    /// Chip misalignment rotation vector \[rad\] (after the 180° turn about z_S).
     pub chip_misalignment_rad: Vector3<f64>,
     /// Rod mechanics (stiffness, damping, inertia, rest offset).
     pub mech: RodMechanics,
@@ -162,9 +162,9 @@ pub struct WhiskerSensorTruth {
     pub aero: FinAero,
     /// Magnet and chip geometry.
     pub magnet: MagnetGeometry,
-    /// Propeller-wash gain [-].
+    /// Propeller-wash gain \[-\].
     pub wash_gain: f64,
-    /// Propeller-wash weights per rotor [-] (see [`physics::wash_weight`]).
+    /// Propeller-wash weights per rotor \[-\] (see [`physics::wash_weight`]).
     pub wash_weights: Vec<f64>,
 }
 
@@ -370,7 +370,7 @@ impl WhiskerArray {
         &self.out
     }
 
-    /// Where each sensor's fins are in NED [m] for the vehicle at `p_w` with attitude
+    /// Where each sensor's fins are in NED \[m\] for the vehicle at `p_w` with attitude
     /// `q_wb`: sample the wind field there for [`WhiskerInputs::wind_at_sensor_w`].
     pub fn sensor_positions_w(
         &self,
@@ -394,7 +394,7 @@ impl WhiskerArray {
     }
 
     /// The propeller wash at each sensor's fins in body FRD [m/s] for the rotor thrusts
-    /// `thrust` [N] (issue 7): k_w Σ_j w_j √(T_j/(2ρA)) along +z_B.
+    /// `thrust` \[N\] (issue 7): k_w Σ_j w_j √(T_j/(2ρA)) along +z_B.
     pub fn prop_wash_b(&self, sensor: usize, thrust: &[f64]) -> Vector3<f64> {
         let s = &self.sensors[sensor];
         let v: f64 = s

@@ -14,34 +14,34 @@ use serde::{Deserialize, Serialize};
 #[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct WhiskerTruthParams {
-    /// Pivot (spring centre) to the fins' centre of pressure l [m]. Default 0.08
+    /// Pivot (spring centre) to the fins' centre of pressure l \[m\]. Default 0.08
     /// (ASSUMED), range 0.01–0.3.
     pub rod_length: f64,
-    /// Mass of the fin cluster, lumped at `rod_length` [kg]. Default 4e-5 (ASSUMED: eight
+    /// Mass of the fin cluster, lumped at `rod_length` \[kg\]. Default 4e-5 (ASSUMED: eight
     /// foam fins of ≈ 16 cm² frontal area in all, which with c_D ≈ 1.2 is what the
     /// config's c_i and the spring imply).
     pub fin_mass: f64,
     /// Transverse moment of inertia of the fin cluster about its own centre [kg m²].
     /// Default 2e-9 (ASSUMED).
     pub fin_inertia: f64,
-    /// Mass of the carbon rod, uniform from pivot to fins [kg]. Default 6e-5 (ASSUMED:
+    /// Mass of the carbon rod, uniform from pivot to fins \[kg\]. Default 6e-5 (ASSUMED:
     /// 0.8 mm carbon rod).
     pub rod_mass: f64,
-    /// Mass of the magnet, at `magnet_pivot_offset` below the pivot [kg]. Default 8e-5
+    /// Mass of the magnet, at `magnet_pivot_offset` below the pivot \[kg\]. Default 8e-5
     /// (a 3 mm × 1.5 mm NdFeB disc).
     pub magnet_mass: f64,
-    /// Undamped natural frequency of the rod in still air f_n [Hz]; the spring stiffness
+    /// Undamped natural frequency of the rod in still air f_n \[Hz\]; the spring stiffness
     /// follows as k = I (2π f_n)². Default 20, range 1–200. Ignored if `spring_stiffness`
     /// is given.
     pub natural_frequency_hz: f64,
     /// Torsional spring stiffness k [N m/rad]; when given, f_n = √(k/I)/(2π) instead.
     /// Default: none (derived from `natural_frequency_hz`).
     pub spring_stiffness: Option<f64>,
-    /// Structural damping ratio ζ [-] (aerodynamic damping of the fins comes on top, from
+    /// Structural damping ratio ζ \[-\] (aerodynamic damping of the fins comes on top, from
     /// the drag law: ζ_aero ≈ c_i |v| l ω_n, ≈ 0.6 at 4 m/s). Default 0.12 (ASSUMED),
     /// range 0–2.
     pub damping_ratio: f64,
-    /// Tilt at which the rod touches the sensor's enclosure [rad]; beyond it a stop
+    /// Tilt at which the rod touches the sensor's enclosure \[rad\]; beyond it a stop
     /// 200 times stiffer than the spring (damping ratio 0.5) holds it. Default 0.8
     /// (ASSUMED), range 0.1–1.5.
     pub max_tilt_rad: f64,
@@ -51,41 +51,41 @@ pub struct WhiskerTruthParams {
     /// give the sign; positive means aligned flow drags more. Default 0.02 (a 4 %
     /// difference), range −0.3–0.3.
     pub fin_anisotropy: f64,
-    /// Azimuth ψ0 of one fin in S, from x_S toward y_S [rad]. Default 0.
+    /// Azimuth ψ0 of one fin in S, from x_S toward y_S \[rad\]. Default 0.
     pub fin_azimuth_rad: f64,
-    /// Axial drag coefficient as a fraction of the transverse one [-] (the paper's
+    /// Axial drag coefficient as a fraction of the transverse one \[-\] (the paper's
     /// a_z ≈ 0). Default 0.05, range 0–1.
     pub axial_drag_ratio: f64,
     /// Magnet dipole moment |m| [A m²]. Default 2e-3 (≈ 4.4 mT at the chip at rest,
     /// within the MLX90393's z range even at its highest gain).
     pub magnet_moment: f64,
-    /// Pivot to magnet centre e [m]. Default 1.5e-3.
+    /// Pivot to magnet centre e \[m\]. Default 1.5e-3.
     pub magnet_pivot_offset: f64,
-    /// Magnet (at rest) to chip sensing point D [m]. Default 4.5e-3. With e = D/3 the
+    /// Magnet (at rest) to chip sensing point D \[m\]. Default 4.5e-3. With e = D/3 the
     /// field angle equals the rod angle to first order (`eq:from_b_to_theta` unbiased);
     /// other ratios scale it by (1 + 3e/D)/2, which identification folds into c_i.
     pub magnet_chip_distance: f64,
-    /// Earth's field in NED [µT]. Default (19.6, −4.9, 47.6), |B| ≈ 51.7 µT, a
+    /// Earth's field in NED \[µT\]. Default (19.6, −4.9, 47.6), |B| ≈ 51.7 µT, a
     /// mid-latitude northern site (ASSUMED).
     pub earth_field_ned_ut: [f64; 3],
-    /// Chip noise, white, per axis and per sample, 1 σ [µT]. Default 3.0, ≥ 0.
+    /// Chip noise, white, per axis and per sample, 1 σ \[µT\]. Default 3.0, ≥ 0.
     pub noise_ut: f64,
-    /// Random mounting offset of the rod's rest angle, 1 σ per axis [rad], drawn per
+    /// Random mounting offset of the rod's rest angle, 1 σ per axis \[rad\], drawn per
     /// sensor from the seed unless the sensor overrides it. Default 0.01.
     pub rest_offset_sigma_rad: f64,
-    /// Random chip misalignment (rotation vector), 1 σ per axis [rad], drawn per sensor
+    /// Random chip misalignment (rotation vector), 1 σ per axis \[rad\], drawn per sensor
     /// from the seed unless overridden. Default 0.01.
     pub chip_misalignment_sigma_rad: f64,
-    /// Probability that a sample is corrupted [-], 0–1. Default 1e-3.
+    /// Probability that a sample is corrupted \[-\], 0–1. Default 1e-3.
     pub corruption_probability: f64,
-    /// Magnitude of a corruption spike, added in a random direction [µT]. Default 2000.
+    /// Magnitude of a corruption spike, added in a random direction \[µT\]. Default 2000.
     pub corruption_magnitude_ut: f64,
-    /// Propeller radius R for the wash model [m]. Default 0.127 (10-inch props).
+    /// Propeller radius R for the wash model \[m\]. Default 0.127 (10-inch props).
     pub rotor_radius: f64,
-    /// Propeller-wash gain k_w [-]: the wash at a sensor is k_w Σ_j w_j √(T_j/(2ρA)) along
+    /// Propeller-wash gain k_w \[-\]: the wash at a sensor is k_w Σ_j w_j √(T_j/(2ρA)) along
     /// +z_B (issue 7). Default 0.18 (ASSUMED: ≈ 0.3 m/s at the guards in hover), ≥ 0.
     pub prop_wash_gain: f64,
-    /// Radial decay length L of the wash outside a rotor's disc [m]. Default 0.1.
+    /// Radial decay length L of the wash outside a rotor's disc \[m\]. Default 0.1.
     pub prop_wash_decay_length: f64,
     /// Air density ρ [kg/m³]; default: the vehicle config's `air_density`.
     pub air_density: Option<f64>,
@@ -135,17 +135,17 @@ pub struct SensorTruthOverride {
     /// True lumped coefficient c_i [rad/(m/s)²] (default: the config's nominal `coeff`),
     /// so that identification can be tested against a known truth.
     pub coeff: Option<f64>,
-    /// Rest deflection (θx0, θy0) of the rod [rad] instead of a random draw.
+    /// Rest deflection (θx0, θy0) of the rod \[rad\] instead of a random draw.
     pub rest_offset_rad: Option<[f64; 2]>,
-    /// Chip misalignment rotation vector in S [rad] instead of a random draw.
+    /// Chip misalignment rotation vector in S \[rad\] instead of a random draw.
     pub chip_misalignment_rad: Option<[f64; 3]>,
-    /// Fin azimuth ψ0 [rad].
+    /// Fin azimuth ψ0 \[rad\].
     pub fin_azimuth_rad: Option<f64>,
-    /// Natural frequency [Hz].
+    /// Natural frequency \[Hz\].
     pub natural_frequency_hz: Option<f64>,
-    /// Damping ratio [-].
+    /// Damping ratio \[-\].
     pub damping_ratio: Option<f64>,
-    /// Propeller-wash gain [-].
+    /// Propeller-wash gain \[-\].
     pub prop_wash_gain: Option<f64>,
 }
 

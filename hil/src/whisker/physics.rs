@@ -47,7 +47,7 @@ pub struct FinAero {
     /// Airflow aligned with a fin (ψ = ψ0 + n·45°) sees K0 (1 + a), the most misaligned
     /// direction (ψ0 + 22.5° + n·45°) sees K0 (1 − a) (`fig:octaflower_comparison`).
     pub anisotropy: f64,
-    /// Azimuth ψ0 of one fin in the rod frame, measured from x toward y [rad].
+    /// Azimuth ψ0 of one fin in the rod frame, measured from x toward y \[rad\].
     pub fin_azimuth: f64,
     /// Axial drag coefficient along the rod [N/(m/s)²]; small (the paper's a_z ≈ 0).
     pub k_axial: f64,
@@ -77,7 +77,7 @@ impl FinAero {
         self.k_transverse * (1.0 + self.anisotropy * cos8)
     }
 
-    /// Drag force on the fins [N] in the rod frame for the relative airflow `u_rod`
+    /// Drag force on the fins \[N\] in the rod frame for the relative airflow `u_rod`
     /// (air velocity minus fin velocity) in the rod frame.
     ///
     /// Quadratic in the airflow as `eq:model:whisker_drag`, f = K |u| u per axis, with
@@ -97,7 +97,7 @@ impl FinAero {
 /// Mechanical parameters of one rod (spring, fins, magnet) as the dynamics need them.
 #[derive(Debug, Clone, Copy)]
 pub struct RodMechanics {
-    /// Pivot to the fins' centre of pressure l [m].
+    /// Pivot to the fins' centre of pressure l \[m\].
     pub length: f64,
     /// Transverse moment of inertia about the pivot I [kg m²].
     pub inertia: f64,
@@ -108,9 +108,9 @@ pub struct RodMechanics {
     pub stiffness: f64,
     /// Viscous damping c [N m s/rad].
     pub damping: f64,
-    /// Spring rest deflection θ0 (mounting offset of the rod) [rad].
+    /// Spring rest deflection θ0 (mounting offset of the rod) \[rad\].
     pub rest: Vector2<f64>,
-    /// Tilt |θ| at which the rod touches the enclosure [rad].
+    /// Tilt |θ| at which the rod touches the enclosure \[rad\].
     pub max_tilt: f64,
     /// Stiffness of the enclosure stop beyond `max_tilt` [N m/rad].
     pub stop_stiffness: f64,
@@ -158,10 +158,10 @@ pub struct RodForcing {
     pub g_eff_s: Vector3<f64>,
 }
 
-/// The rod's state: deflection θ = (θx, θy) [rad] and its rate [rad/s].
+/// The rod's state: deflection θ = (θx, θy) \[rad\] and its rate [rad/s].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RodState {
-    /// Deflection (θx, θy) [rad].
+    /// Deflection (θx, θy) \[rad\].
     pub theta: Vector2<f64>,
     /// Deflection rate [rad/s].
     pub theta_dot: Vector2<f64>,
@@ -247,9 +247,9 @@ pub fn rk4_step(
     }
 }
 
-/// Field of a point dipole [T]: B = μ0/(4π) (3 (m·r̂) r̂ − m) / |r|³.
+/// Field of a point dipole \[T\]: B = μ0/(4π) (3 (m·r̂) r̂ − m) / |r|³.
 ///
-/// `m` is the dipole moment [A m²], `r` the vector from the dipole to the field point [m].
+/// `m` is the dipole moment [A m²], `r` the vector from the dipole to the field point \[m\].
 pub fn dipole_field(m: &Vector3<f64>, r: &Vector3<f64>) -> Vector3<f64> {
     let rn = r.norm();
     let rh = r / rn;
@@ -264,15 +264,15 @@ pub struct MagnetGeometry {
     /// +1 if the north pole faces the rod (moment along the rod), −1 if the south pole
     /// does (`eq:from_b_to_theta`: then −b is used).
     pub polarity: f64,
-    /// Distance from the pivot down to the magnet's centre e [m]; the magnet hangs on the
+    /// Distance from the pivot down to the magnet's centre e \[m\]; the magnet hangs on the
     /// rod's axis below the pivot, so it swings on a circle of radius e.
     pub pivot_offset: f64,
-    /// Distance from the magnet's rest position down to the chip's sensing point D [m].
+    /// Distance from the magnet's rest position down to the chip's sensing point D \[m\].
     pub chip_distance: f64,
 }
 
 impl MagnetGeometry {
-    /// The magnet's field at the chip [T] in S for the rod deflection θ.
+    /// The magnet's field at the chip \[T\] in S for the rod deflection θ.
     ///
     /// The magnet sits at −e d (d: rod direction) with moment ±m d, the chip at
     /// −(e + D) z. To first order in θ, b_x/b_z = −G θy and b_y/b_z = G θx with the
@@ -323,7 +323,7 @@ pub fn wash_weight(rel_b: &Vector3<f64>, rotor_radius: f64, decay_length: f64) -
     (-outside * outside).exp() * axial
 }
 
-/// Momentum-theory induced velocity at the disc for thrust `thrust` [N]:
+/// Momentum-theory induced velocity at the disc for thrust `thrust` \[N\]:
 /// v_h = √(T / (2 ρ A)) [m/s], zero for T ≤ 0.
 pub fn induced_velocity(thrust: f64, air_density: f64, rotor_radius: f64) -> f64 {
     let area = std::f64::consts::PI * rotor_radius * rotor_radius;

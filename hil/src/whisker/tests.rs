@@ -791,3 +791,72 @@ fn strong_airflow_tilts_the_rod_by_the_exact_geometry_and_the_stop_holds_it() {
         "settle {settled} vs dynamics {t}"
     );
 }
+
+#[test]
+fn prop_wash_couples_into_the_deflection_through_the_quadratic_law() {
+    // Front guard sensor: rod along x_B, x_S = −z_B (up), y_S = y_B. A 4 m/s side flow
+    // along y_S with hover thrust: the wash w along +z_B = −x_S is small by itself
+    // (c w² ≈ 1.5 mrad) but through |v| v it tilts the rod by c |v| w ≈ 19 mrad about
+    // y_S, which a wash-free model reads as vertical wind (issue 7).
+    let cfg = config();
+    let p = WhiskerTruthParams {
+        prop_wash_gain: WhiskerTruthParams::default().prop_wash_gain,
+        fin_anisotropy: 0.0,
+        ..clean()
+    };
+    let c = cfg.whiskers[1].coeff;
+    let mut arr = WhiskerArray::new(&cfg, &p, 1).unwrap();
+    let mut w = World::still(arr.len());
+    w.thrust = vec![cfg.vehicle.mass * G / 6.0; 6];
+    w.wind[1] = wind_for(&arr, 1, Vector3::y() * 4.0);
+    let o = arr.settle(&w.inputs()).unwrap()[1];
+    let wash_s = o.v_air_s - o.v_air_no_wash_s;
+    assert!(wash_s.x < -0.15 && wash_s.y.abs() < 1e-12 && wash_s.z.abs() < 1e-12);
+    let u = o.v_air_s;
+    // The small-angle law times the tilted rod's cos |θ| (3 % at 0.25 rad).
+    let expect = Vector2::new(-u.y, u.x) * (c * u.norm() * o.theta.norm().cos());
+    assert!(expect.y < -0.01, "{expect:?}");
+    assert!(
+        (o.theta - expect).norm() < 0.005 * expect.norm(),
+        "{:?} vs {expect:?}",
+        o.theta
+    );
+}
+
+#[test]
+fn with_every_nuisance_on_the_read_out_still_follows_the_law_after_zeroing() {
+    // Default truth (noise, Earth field, mounting offsets, anisotropy, wash) on a
+    // hovering vehicle: zero the read-out at rest as the daemon does, then a 3 m/s
+    // airflow along x_S of the top sensor reads c v² within 5 % (noise averaged).
+    let cfg = config();
+    let p = WhiskerTruthParams {
+        corruption_probability: 0.0,
+        ..Default::default()
+    };
+    let mut arr = WhiskerArray::new(&cfg, &p, 5).unwrap();
+    let mut w = World::still(arr.len());
+    w.gravity_w = Vector3::new(0.0, 0.0, G);
+    w.thrust = vec![cfg.vehicle.mass * G / 6.0; 6];
+    let mean_read = |arr: &mut WhiskerArray, w: &World| {
+        arr.settle(&w.inputs()).unwrap();
+        let mut acc = Vector2::zeros();
+        for _ in 0..400 {
+            let o = arr.step(1e-3, &w.inputs()).unwrap()[0];
+            acc += physics::theta_from_field(&o.b_chip_ut, arr.sensors()[0].polarity);
+        }
+        acc / 400.0
+    };
+    let zero = mean_read(&mut arr, &w);
+    // The raw rest reading is off by the mounting offsets and the Earth field.
+    assert!(zero.norm() > 1e-3, "{zero:?}");
+    let v = 3.0;
+    let wind_s = Vector3::x() * v;
+    w.wind[0] = wind_for(&arr, 0, wind_s);
+    let read = mean_read(&mut arr, &w) - zero;
+    let c = cfg.whiskers[0].coeff;
+    let expect = Vector2::new(0.0, c * v * v);
+    assert!(
+        (read - expect).norm() < 0.05 * expect.norm(),
+        "{read:?} vs {expect:?}"
+    );
+}
