@@ -284,3 +284,55 @@ fn set_covariance_refuses_non_positive_definite() {
     f.set_covariance(&p).unwrap();
     assert_eq!(*f.covariance(), p);
 }
+
+#[test]
+fn persistent_odometry_jump_reinitializes_kinematics_and_keeps_wind() {
+    let (cfg, mut f) = running();
+    let u = hover_u(&cfg);
+    let mut t = 1_000_000;
+    for _ in 0..50 {
+        t += 10_000;
+        f.predict_to(t, &u).unwrap();
+        f.update_odometry(t, &hover_odom()).unwrap();
+    }
+    let wind = f.state().v_wind_w;
+    let idx_wind = whiskerd::estimator::state::idx::V_WIND;
+    let mut p_wind = nalgebra::Matrix3::zeros();
+    // The autopilot's estimate jumps by 3 m and stays there.
+    let mut jumped = hover_odom();
+    jumped.p_w.x += 3.0;
+    let n = whiskerd::estimator::ODOMETRY_REJECTIONS_BEFORE_RESET;
+    for k in 1..=n {
+        t += 10_000;
+        f.predict_to(t, &u).unwrap();
+        p_wind = f
+            .covariance()
+            .fixed_view::<3, 3>(idx_wind, idx_wind)
+            .into_owned();
+        let out = f.update_odometry(t, &jumped).unwrap();
+        if k < n {
+            assert!(matches!(out, UpdateOutcome::Gated { .. }), "{k}: {out:?}");
+        } else {
+            assert!(
+                matches!(out, UpdateOutcome::KinematicsReset { .. }),
+                "{out:?}"
+            );
+        }
+    }
+    assert_eq!(f.counters().kinematic_resets, 1);
+    assert_eq!(f.state().p_w, jumped.p_w);
+    // Wind untouched (predictions move it only by rounding).
+    assert!((f.state().v_wind_w - wind).norm() < 1e-12);
+    assert_eq!(
+        f.covariance()
+            .fixed_view::<3, 3>(idx_wind, idx_wind)
+            .into_owned(),
+        p_wind
+    );
+    t += 10_000;
+    f.predict_to(t, &u).unwrap();
+    assert!(matches!(
+        f.update_odometry(t, &jumped).unwrap(),
+        UpdateOutcome::Fused { .. }
+    ));
+}

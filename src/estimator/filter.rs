@@ -13,6 +13,11 @@ use crate::config::Config;
 use crate::model::{ControlInput, DragModel, RigidBody, RotorModel, WhiskerGeometry};
 use nalgebra::{SMatrix, SVector, Vector3};
 
+/// Consecutive gated odometry samples after which the kinematic states are re-initialized
+/// from odometry (at 100 Hz: 0.2 s). Without this, a jump in the autopilot's estimate would
+/// lock the filter out of its main aiding source for good.
+pub const ODOMETRY_REJECTIONS_BEFORE_RESET: u32 = 20;
+
 /// Longest interval one prediction integrates [µs]; longer gaps need re-initialization.
 pub const MAX_PREDICT_US: u64 = 1_000_000;
 
@@ -64,6 +69,7 @@ pub struct WindForceFilter {
     last_u: ControlInput,
     pub(crate) last_separating_fusion_us: Option<u64>,
     pub(crate) counters: Counters,
+    pub(crate) odometry_gated_in_a_row: u32,
     sigma: [State; N_SIGMA],
 }
 
@@ -133,6 +139,7 @@ impl WindForceFilter {
             },
             last_separating_fusion_us: None,
             counters: Counters::default(),
+            odometry_gated_in_a_row: 0,
             sigma: [State::default(); N_SIGMA],
         })
     }
@@ -153,6 +160,7 @@ impl WindForceFilter {
         self.p = Covariance::from_diagonal(&self.p0);
         self.t_us = t_us;
         self.last_separating_fusion_us = None;
+        self.odometry_gated_in_a_row = 0;
         self.status = FilterStatus::Running;
         Ok(())
     }

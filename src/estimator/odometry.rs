@@ -6,7 +6,7 @@
 //! update is the shared square-root-gain form ([`WindForceFilter::gain_update`]).
 
 use super::attitude::attitude_difference;
-use super::filter::{validate_odometry, Source, WindForceFilter};
+use super::filter::{validate_odometry, Source, WindForceFilter, ODOMETRY_REJECTIONS_BEFORE_RESET};
 use super::state::{idx, N_ERR};
 use super::types::{EstimatorError, Odometry, UpdateOutcome};
 use nalgebra::{SMatrix, SVector};
@@ -64,6 +64,36 @@ impl WindForceFilter {
             let mut blk = s.fixed_rows_mut::<3>(3 * j);
             blk += rows;
         }
-        self.gain_update(Source::Odometry, &pht, &s, &nu, 12)
+        let out = self.gain_update(Source::Odometry, &pht, &s, &nu, 12)?;
+        match out {
+            UpdateOutcome::Gated { nis, .. } => {
+                self.odometry_gated_in_a_row += 1;
+                if self.odometry_gated_in_a_row >= ODOMETRY_REJECTIONS_BEFORE_RESET {
+                    self.reset_kinematics(odom, &q_meas);
+                    return Ok(UpdateOutcome::KinematicsReset { nis });
+                }
+            }
+            _ => self.odometry_gated_in_a_row = 0,
+        }
+        Ok(out)
+    }
+
+    /// Re-initializes p, q, v, ω (mean and covariance, cross-covariances cleared) from an
+    /// odometry sample, keeping f_touch, v_wind and their covariance.
+    fn reset_kinematics(&mut self, odom: &Odometry, q: &nalgebra::UnitQuaternion<f64>) {
+        self.x.p_w = odom.p_w;
+        self.x.q_wb = *q;
+        self.x.v_w = odom.v_w;
+        self.x.omega_b = odom.omega_b;
+        for (j, &b) in OBSERVED.iter().enumerate() {
+            for k in 0..3 {
+                self.p.row_mut(b + k).fill(0.0);
+                self.p.column_mut(b + k).fill(0.0);
+                self.p[(b + k, b + k)] = self.r_odometry[3 * j + k];
+            }
+        }
+        self.odometry_gated_in_a_row = 0;
+        self.counters.kinematic_resets += 1;
+        tracing::warn!("odometry rejected persistently: kinematic states re-initialized");
     }
 }

@@ -60,6 +60,13 @@ pub enum UpdateOutcome {
     },
     /// The filter was not running; this odometry sample initialized it.
     Initialized,
+    /// Odometry was gated [`super::ODOMETRY_REJECTIONS_BEFORE_RESET`] times in a row (e.g.
+    /// the autopilot's estimator reset and jumped): the kinematic states were re-initialized
+    /// from this sample; wind and touch were kept.
+    KinematicsReset {
+        /// NIS of this sample against the old state.
+        nis: f64,
+    },
     /// Nothing to fuse (no sensor present in the sample).
     Skipped,
 }
@@ -106,6 +113,8 @@ pub struct Counters {
     pub numerical_failures: u64,
     /// Calls to reset.
     pub resets: u64,
+    /// Kinematic re-initializations after persistent odometry rejection.
+    pub kinematic_resets: u64,
 }
 
 /// A 3-vector estimate with its covariance.
