@@ -21,6 +21,10 @@ fn nees_and_nis_are_consistent() {
         Config::from_toml_str(include_str!("../config/hexarotor.toml"), "hexarotor.toml").unwrap();
     let n_checks = ((DURATION_US - FIRST_CHECK_US) / CHECK_EVERY_US + 1) as usize;
     let mut nees_sum = vec![0.0; n_checks];
+    // Output NEES (3-dof each): f_drag_w, f_ext_w, v_air_b, whose covariances come through
+    // the unscented transform.
+    let mut out_nees = [0.0f64; 3];
+    let mut out_count = 0usize;
     // (sum of NIS, sum of dims, count) per source: odometry, whiskers, airflow.
     let mut nis = [(0.0f64, 0usize, 0usize); 3];
     for run in 0..RUNS {
@@ -65,6 +69,17 @@ fn nees_and_nis_are_consistent() {
                 let v = p.cholesky().unwrap().solve(&e).dot(&e);
                 nees_sum[k] += v;
                 k += 1;
+                let est = f.estimate();
+                let tr = gen.truth();
+                for (acc, (e, truth)) in out_nees.iter_mut().zip([
+                    (est.f_drag_w, tr.f_drag_w),
+                    (est.f_ext_w, tr.f_drag_w + tr.state.f_touch_w),
+                    (est.v_air_b, tr.v_air_b),
+                ]) {
+                    let d = e.mean - truth;
+                    *acc += e.cov.cholesky().unwrap().solve(&d).dot(&d);
+                }
+                out_count += 1;
             }
             gen.advance();
         }
@@ -84,6 +99,22 @@ fn nees_and_nis_are_consistent() {
     );
     let mean = avg.iter().sum::<f64>() / avg.len() as f64;
     assert!(mean >= lo && mean <= hi, "mean NEES {mean}");
+    // Outputs: the run-averaged 3-dof NEES, averaged over the checks, is inside the
+    // two-sided 95 % bounds of χ²(3 · RUNS)/RUNS (as for the state NEES above; the checks
+    // are not independent in time, so no tighter pooled bound is claimed).
+    let n3 = 3 * RUNS as u32;
+    let (olo, ohi) = (
+        chi_square_quantile(0.025, n3).unwrap() / RUNS as f64,
+        chi_square_quantile(0.975, n3).unwrap() / RUNS as f64,
+    );
+    for (name, v) in ["f_drag_w", "f_ext_w", "v_air_b"].iter().zip(out_nees) {
+        let mean = v / out_count as f64;
+        println!("output NEES {name}: mean {mean:.2} (3 dof), 95% [{olo:.2}, {ohi:.2}]");
+        assert!(
+            mean >= olo && mean <= ohi,
+            "{name}: {mean} outside [{olo}, {ohi}]"
+        );
+    }
     for (name, (s, dims, count)) in ["odometry", "whiskers", "airflow"].iter().zip(nis) {
         // Σ NIS over all runs and updates ~ χ²(Σ dim) for a consistent filter (innovations
         // are white). Two-sided 99.9 % bounds; they are tight (±1–3 %) at these sizes.
