@@ -557,6 +557,47 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn motor_lag_and_saturation() {
+        // A throttle step: the rotor speed follows a first-order lag with τ_m, and the
+        // steady thrust is the (truth-scaled) thrust curve; commands beyond 1 saturate.
+        let cfg = shipped_config();
+        let truth = TruthConfig {
+            thrust_scale: 0.9,
+            motor_time_constant: 0.05,
+            ..TruthConfig::default()
+        };
+        let p = VehicleParams::from_config(&cfg, &truth).unwrap();
+        let mut s = VehicleState::at_rest(Vector3::zeros(), 0.0);
+        let mut u = [0.0; MAX_ROTORS];
+        u[0] = 0.6;
+        u[1] = 1.7;
+        let n_ss = motor::steady_speed(0.6, 0.5);
+        let dt = 1e-3;
+        for k in 0..50 {
+            s = p.rk4_step(k as f64 * dt, dt, &s, &u, &StillAir);
+        }
+        // After one time constant: 1 − e⁻¹ of the way.
+        let frac = s.rotor_speed[0] / n_ss;
+        assert!((frac - (1.0 - (-1f64).exp())).abs() < 1e-6, "{frac}");
+        for k in 50..2000 {
+            s = p.rk4_step(k as f64 * dt, dt, &s, &u, &StillAir);
+        }
+        let e = p.evaluate(2.0, &s, &u, &StillAir);
+        let want = 0.9 * 5.5 * motor::thrust_curve(0.6, 0.5);
+        assert!(
+            (e.thrust[0] - want).abs() < 1e-9,
+            "{} vs {want}",
+            e.thrust[0]
+        );
+        assert!(
+            (e.thrust[1] - 0.9 * 5.5).abs() < 1e-9,
+            "saturated thrust {}",
+            e.thrust[1]
+        );
+        assert_eq!(e.thrust[2], 0.0);
+    }
+
+    #[test]
     fn free_rigid_body_conserves_momenta() {
         // No gravity, no drag, rotors stopped: linear momentum, world angular momentum
         // R J ω and rotational energy are constants of the motion.
