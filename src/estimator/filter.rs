@@ -18,7 +18,7 @@ use nalgebra::{SMatrix, SVector, Vector3};
 /// lock the filter out of its main aiding source for good.
 pub const ODOMETRY_REJECTIONS_BEFORE_RESET: u32 = 20;
 
-/// Longest interval one prediction integrates [µs]; longer gaps need re-initialization.
+/// Longest interval one prediction integrates \[µs\]; longer gaps need re-initialization.
 pub const MAX_PREDICT_US: u64 = 1_000_000;
 
 /// Which aiding source an update belongs to (for counters and error stages).
@@ -181,7 +181,7 @@ impl WindForceFilter {
         self.status
     }
 
-    /// Time of the state [µs].
+    /// Time of the state \[µs\].
     pub fn time_us(&self) -> u64 {
         self.t_us
     }

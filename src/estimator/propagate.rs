@@ -13,7 +13,7 @@ use super::state::State;
 use crate::model::{ControlInput, DragModel, RigidBody};
 use nalgebra::{UnitQuaternion, Vector3};
 
-/// Longest integration sub-step [µs].
+/// Longest integration sub-step \[µs\].
 pub const MAX_SUBSTEP_US: u64 = 10_000;
 
 /// The process model: rigid body + drag, driven by (f_cmd, τ_cmd).
@@ -49,7 +49,7 @@ fn body_z(q: &UnitQuaternion<f64>) -> Vector3<f64> {
 }
 
 impl ProcessModel {
-    /// Rotational RK4 step of length `h` [s] from (q, ω) under torque τ.
+    /// Rotational RK4 step of length `h` \[s\] from (q, ω) under torque τ.
     #[inline]
     pub fn rotation_step(
         &self,
@@ -109,7 +109,7 @@ impl ProcessModel {
         }
     }
 
-    /// One RK4 step of length `h` [s].
+    /// One RK4 step of length `h` \[s\].
     #[inline]
     pub fn step(&self, x: &State, u: &ControlInput, h: f64) -> State {
         let rot = self.rotation_step(&x.q_wb, &x.omega_b, &u.tau_cmd_b, h);

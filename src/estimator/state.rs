@@ -30,17 +30,17 @@ pub const N_NOMINAL: usize = 19;
 /// the prediction integrates them once for all those points
 /// ([`super::propagate::ProcessModel`]). Correctness does not depend on the order.
 pub mod idx {
-    /// Attitude error `δp` (GRP, body side) [rad for small errors].
+    /// Attitude error `δp` (GRP, body side) \[rad for small errors\].
     pub const ATT: usize = 0;
-    /// Angular rate `omega_b` [rad/s].
+    /// Angular rate `omega_b` \[rad/s\].
     pub const OMEGA: usize = 3;
-    /// Position `p_w` [m].
+    /// Position `p_w` \[m\].
     pub const P: usize = 6;
-    /// Velocity `v_w` [m/s].
+    /// Velocity `v_w` \[m/s\].
     pub const V: usize = 9;
-    /// Interaction force `f_touch_w` [N].
+    /// Interaction force `f_touch_w` \[N\].
     pub const F_TOUCH: usize = 12;
-    /// Wind `v_wind_w` [m/s].
+    /// Wind `v_wind_w` \[m/s\].
     pub const V_WIND: usize = 15;
 }
 
@@ -52,17 +52,17 @@ pub type Covariance = SMatrix<f64, N_ERR, N_ERR>;
 /// The nominal state of `eq:ukf_state` (NED/FRD).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct State {
-    /// Position in NED [m].
+    /// Position in NED \[m\].
     pub p_w: Vector3<f64>,
     /// Attitude, Hamilton body → world.
     pub q_wb: UnitQuaternion<f64>,
-    /// Velocity in NED [m/s].
+    /// Velocity in NED \[m/s\].
     pub v_w: Vector3<f64>,
-    /// Angular rate in FRD [rad/s].
+    /// Angular rate in FRD \[rad/s\].
     pub omega_b: Vector3<f64>,
-    /// Interaction force in NED [N].
+    /// Interaction force in NED \[N\].
     pub f_touch_w: Vector3<f64>,
-    /// Wind velocity in NED [m/s].
+    /// Wind velocity in NED \[m/s\].
     pub v_wind_w: Vector3<f64>,
 }
 

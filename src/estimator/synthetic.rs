@@ -77,15 +77,15 @@ impl Rng {
 /// Where the vehicle is flown.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Trajectory {
-    /// Hold a position (NED) [m].
+    /// Hold a position (NED) \[m\].
     Hover(Vector3<f64>),
-    /// A horizontal circle around `center` of `radius` [m] at `speed` [m/s].
+    /// A horizontal circle around `center` of `radius` \[m\] at `speed` \[m/s\].
     Circle {
-        /// Centre (NED) [m].
+        /// Centre (NED) \[m\].
         center: Vector3<f64>,
-        /// Radius [m].
+        /// Radius \[m\].
         radius: f64,
-        /// Tangential speed [m/s].
+        /// Tangential speed \[m/s\].
         speed: f64,
     },
 }
@@ -95,11 +95,11 @@ pub enum Trajectory {
 pub struct Scenario {
     /// Trajectory.
     pub trajectory: Trajectory,
-    /// Initial (and, without random walk, constant) wind in NED [m/s].
+    /// Initial (and, without random walk, constant) wind in NED \[m/s\].
     pub wind_w: Vector3<f64>,
-    /// Interaction force in NED [N], applied from `touch_start_us` on.
+    /// Interaction force in NED \[N\], applied from `touch_start_us` on.
     pub touch_w: Vector3<f64>,
-    /// When the interaction force starts [µs].
+    /// When the interaction force starts \[µs\].
     pub touch_start_us: u64,
     /// Random walks of wind and touch with the configured densities `q_v_wind`, `q_f_touch`.
     pub disturbance_random_walk: bool,
@@ -144,7 +144,7 @@ pub enum Event {
 }
 
 impl Event {
-    /// Time of the event [µs].
+    /// Time of the event \[µs\].
     pub fn time_us(&self) -> u64 {
         match *self {
             Event::Control(t, _)
@@ -173,21 +173,21 @@ impl Event {
 /// The true values at the generator's current time.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Truth {
-    /// Time [µs].
+    /// Time \[µs\].
     pub t_us: u64,
     /// True state (its f_touch_w and v_wind_w are the true disturbances).
     pub state: State,
-    /// True drag force (NED) [N].
+    /// True drag force (NED) \[N\].
     pub f_drag_w: Vector3<f64>,
-    /// True relative airflow in FRD [m/s].
+    /// True relative airflow in FRD \[m/s\].
     pub v_air_b: Vector3<f64>,
 }
 
-/// Truth step [µs].
+/// Truth step \[µs\].
 pub const TRUTH_STEP_US: u64 = 1_000;
-/// Control and odometry period [µs].
+/// Control and odometry period \[µs\].
 pub const CONTROL_PERIOD_US: u64 = 10_000;
-/// Whisker and airflow period [µs].
+/// Whisker and airflow period \[µs\].
 pub const WHISKER_PERIOD_US: u64 = 20_000;
 
 /// The generator: truth, controller and sensors.
@@ -259,7 +259,7 @@ impl SyntheticRun {
         run
     }
 
-    /// Current time [µs].
+    /// Current time \[µs\].
     pub fn time_us(&self) -> u64 {
         self.t_us
     }
@@ -398,7 +398,7 @@ impl SyntheticRun {
     }
 }
 
-/// Reference position, velocity, acceleration of a trajectory at time t [s].
+/// Reference position, velocity, acceleration of a trajectory at time t \[s\].
 fn reference(tr: &Trajectory, t: f64) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
     match *tr {
         Trajectory::Hover(p) => (p, Vector3::zeros(), Vector3::zeros()),

@@ -9,14 +9,14 @@ pub const MAX_WHISKERS: usize = 8;
 /// An odometry sample from the autopilot's estimator (the paper's `z_odometry`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Odometry {
-    /// Position in NED [m].
+    /// Position in NED \[m\].
     pub p_w: Vector3<f64>,
     /// Attitude, Hamilton body → world. Its noise is a body-side rotation vector with σ
     /// `filter.r_attitude` per axis.
     pub q_wb: UnitQuaternion<f64>,
-    /// Velocity in NED [m/s].
+    /// Velocity in NED \[m/s\].
     pub v_w: Vector3<f64>,
-    /// Angular rate in FRD [rad/s].
+    /// Angular rate in FRD \[rad/s\].
     pub omega_b: Vector3<f64>,
 }
 
@@ -26,16 +26,16 @@ pub struct Odometry {
 /// `None` means that sensor has no reading in this sample.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct WhiskerAngles {
-    /// `[θ_x, θ_y]` per sensor [rad] (`eq:from_b_to_theta`).
+    /// `[θ_x, θ_y]` per sensor \[rad\] (`eq:from_b_to_theta`).
     pub theta: [Option<Vector2<f64>>; MAX_WHISKERS],
 }
 
 /// A direct measurement of the body-frame relative airflow `v_inf_b` (the LSTM's output).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct AirflowMeasurement {
-    /// Relative airflow in FRD [m/s] (`eq:rel_airflow_in_body`).
+    /// Relative airflow in FRD \[m/s\] (`eq:rel_airflow_in_body`).
     pub v_air_b: Vector3<f64>,
-    /// Per-axis σ [m/s]; `None` uses `filter.r_airflow`.
+    /// Per-axis σ \[m/s\]; `None` uses `filter.r_airflow`.
     pub sigma: Option<Vector3<f64>>,
 }
 
@@ -136,31 +136,31 @@ impl Estimated3 {
 /// The filter output y of the paper plus the total external force, at time `t_us`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Estimate {
-    /// Time of the estimate [µs].
+    /// Time of the estimate \[µs\].
     pub t_us: u64,
     /// Filter health.
     pub status: FilterStatus,
-    /// Interaction force `f_touch_w` [N] (NED).
+    /// Interaction force `f_touch_w` \[N\] (NED).
     pub f_touch_w: Estimated3,
-    /// Wind `v_wind_w` [m/s] (NED).
+    /// Wind `v_wind_w` \[m/s\] (NED).
     pub v_wind_w: Estimated3,
-    /// Relative airflow at the CoM in body FRD `v_inf_b` [m/s] (`eq:rel_airflow_in_body`).
+    /// Relative airflow at the CoM in body FRD `v_inf_b` \[m/s\] (`eq:rel_airflow_in_body`).
     pub v_air_b: Estimated3,
-    /// Drag force `f_drag_w` [N] (NED, `eq:drag_force`; covariance through the UT).
+    /// Drag force `f_drag_w` \[N\] (NED, `eq:drag_force`; covariance through the UT).
     pub f_drag_w: Estimated3,
-    /// Total external force `f_drag_w + f_touch_w` [N] (NED, covariance through the UT).
+    /// Total external force `f_drag_w + f_touch_w` \[N\] (NED, covariance through the UT).
     pub f_ext_w: Estimated3,
     /// Whether wind and touch are separately observable now: a whisker or airflow update
     /// was fused within `filter.separable_timeout`. When false only `f_ext_w` is
     /// meaningful.
     pub wind_touch_separable: bool,
-    /// Position [m] (NED).
+    /// Position \[m\] (NED).
     pub p_w: Vector3<f64>,
     /// Attitude (body → world).
     pub q_wb: UnitQuaternion<f64>,
-    /// Velocity [m/s] (NED).
+    /// Velocity \[m/s\] (NED).
     pub v_w: Vector3<f64>,
-    /// Angular rate [rad/s] (FRD).
+    /// Angular rate \[rad/s\] (FRD).
     pub omega_b: Vector3<f64>,
 }
 

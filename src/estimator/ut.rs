@@ -119,7 +119,7 @@ pub struct UtResult<const N: usize, const M: usize> {
     pub mean: SVector<f64, M>,
     /// Covariance of f(x).
     pub cov: SMatrix<f64, M, M>,
-    /// Cross-covariance E[(x − x̄)(f(x) − ȳ)ᵀ].
+    /// Cross-covariance E\[(x − x̄)(f(x) − ȳ)ᵀ\].
     pub cross: SMatrix<f64, N, M>,
 }
 

@@ -36,9 +36,9 @@ pub fn drag_force_w(v_inf: &Vector3<f64>, mu1: f64, mu2: f64) -> Vector3<f64> {
 /// The isotropic drag coefficients of `eq:drag_force`.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DragModel {
-    /// Linear coefficient μ1 [N/(m/s)].
+    /// Linear coefficient μ1 \[N/(m/s)\].
     pub mu1: f64,
-    /// Quadratic coefficient μ2 [N/(m/s)²].
+    /// Quadratic coefficient μ2 \[N/(m/s)²\].
     pub mu2: f64,
 }
 

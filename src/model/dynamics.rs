@@ -11,13 +11,13 @@ use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 /// Mass, inertia and gravity of the vehicle (the parameters of `eq:mav_dynamic_model`).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RigidBody {
-    /// Mass m [kg].
+    /// Mass m \[kg\].
     pub mass: f64,
-    /// Inertia tensor J in body FRD [kg m²].
+    /// Inertia tensor J in body FRD \[kg m²\].
     pub inertia_b: Matrix3<f64>,
-    /// J⁻¹ [1/(kg m²)].
+    /// J⁻¹ \[1/(kg m²)\].
     pub inertia_inv_b: Matrix3<f64>,
-    /// Gravitational acceleration g [m/s²] (positive; gravity is `+g e3` in NED).
+    /// Gravitational acceleration g \[m/s²\] (positive; gravity is `+g e3` in NED).
     pub gravity: f64,
 }
 
@@ -43,7 +43,7 @@ impl RigidBody {
     /// Translational part of `eq:mav_dynamic_model` in NED/FRD:
     /// `v̇_w = (R_W^B (−e3 f_cmd) + f_drag_w + f_touch_w) / m + g e3`.
     ///
-    /// `f_cmd` is the scalar collective thrust [N] (positive = upwards push along −z_B).
+    /// `f_cmd` is the scalar collective thrust \[N\] (positive = upwards push along −z_B).
     #[inline]
     pub fn linear_acceleration_w(
         &self,

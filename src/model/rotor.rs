@@ -17,9 +17,9 @@ pub const MAX_ROTORS: usize = 12;
 /// The inputs of the process model: collective thrust and body torque.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct ControlInput {
-    /// Collective thrust f_cmd [N], acting along −z_B (positive lifts the vehicle).
+    /// Collective thrust f_cmd \[N\], acting along −z_B (positive lifts the vehicle).
     pub f_cmd: f64,
-    /// Body torque τ_cmd in FRD [N m].
+    /// Body torque τ_cmd in FRD \[N m\].
     pub tau_cmd_b: Vector3<f64>,
 }
 
@@ -61,7 +61,7 @@ pub struct MixerOutput {
     /// Commanded thrust and torque.
     pub input: ControlInput,
     /// Bit i set: rotor i's output was outside its range and was clamped (PWM outside
-    /// `[pwm_min, pwm_max]`, e.g. 0 for a disarmed output, or throttle outside [0, 1]).
+    /// `[pwm_min, pwm_max]`, e.g. 0 for a disarmed output, or throttle outside \[0, 1\]).
     pub clamped_mask: u32,
 }
 
@@ -123,14 +123,14 @@ impl RotorModel {
     }
 
     /// Thrust of rotor `i` at normalized throttle `u ∈ [0, 1]`:
-    /// `T = T_max ((1 − f) u + f u²)` [N].
+    /// `T = T_max ((1 − f) u + f u²)` \[N\].
     #[inline]
     pub fn thrust(&self, i: usize, u: f64) -> f64 {
         let f = self.shape[i];
         self.thrust_max[i] * ((1.0 - f) * u + f * u * u)
     }
 
-    /// Inverse of [`Self::thrust`]: the throttle giving thrust `t` (clamped to [0, 1]).
+    /// Inverse of [`Self::thrust`]: the throttle giving thrust `t` (clamped to \[0, 1\]).
     pub fn throttle_for_thrust(&self, i: usize, t: f64) -> f64 {
         let f = self.shape[i];
         let y = (t / self.thrust_max[i]).clamp(0.0, 1.0);
@@ -143,8 +143,8 @@ impl RotorModel {
         u.clamp(0.0, 1.0)
     }
 
-    /// Normalized throttle of rotor `i` from its PWM pulse width [µs]:
-    /// `u = (pwm − pwm_min) / (pwm_max − pwm_min)`, clamped to [0, 1]; the flag says whether
+    /// Normalized throttle of rotor `i` from its PWM pulse width \[µs\]:
+    /// `u = (pwm − pwm_min) / (pwm_max − pwm_min)`, clamped to \[0, 1\]; the flag says whether
     /// clamping happened. A non-finite PWM is an error.
     pub fn throttle_from_pwm(&self, i: usize, pwm_us: f64) -> Result<(f64, bool), RotorError> {
         if !pwm_us.is_finite() {
@@ -156,7 +156,7 @@ impl RotorModel {
     }
 
     /// Collective thrust and body torque from per-rotor normalized throttles (configuration
-    /// order). Throttles outside [0, 1] are clamped and flagged; NaN is an error.
+    /// order). Throttles outside \[0, 1\] are clamped and flagged; NaN is an error.
     pub fn mix(&self, throttle: &[f64]) -> Result<MixerOutput, RotorError> {
         if throttle.len() != self.n {
             return Err(RotorError::WrongCount {
@@ -190,7 +190,7 @@ impl RotorModel {
         })
     }
 
-    /// Like [`Self::mix`] from PWM pulse widths [µs], one per rotor in configuration order.
+    /// Like [`Self::mix`] from PWM pulse widths \[µs\], one per rotor in configuration order.
     pub fn mix_pwm(&self, pwm_us: &[f64]) -> Result<MixerOutput, RotorError> {
         if pwm_us.len() != self.n {
             return Err(RotorError::WrongCount {

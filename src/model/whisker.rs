@@ -46,7 +46,7 @@ pub enum FieldError {
     /// exceed 90°, or the configured polarity is wrong.
     #[error("axial field b_z = {bz} has the wrong sign for the configured polarity")]
     WrongPolarity {
-        /// The polarity-corrected axial component [same unit as the input].
+        /// The polarity-corrected axial component \[same unit as the input\].
         bz: f64,
     },
 }
@@ -78,11 +78,11 @@ pub fn field_to_angles(
 /// Pose and coefficient of one whisker, precomputed from its configuration.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WhiskerGeometry {
-    /// Sensor base position in body FRD, `r_s_b` [m].
+    /// Sensor base position in body FRD, `r_s_b` \[m\].
     pub r_s_b: Vector3<f64>,
     /// Rotation matrix S → B (`R_B^S`).
     pub r_bs: Matrix3<f64>,
-    /// Lumped coefficient c_i [rad/(m/s)²].
+    /// Lumped coefficient c_i \[rad/(m/s)²\].
     pub coeff: f64,
     /// Magnet polarity.
     pub magnet: MagnetPolarity,
