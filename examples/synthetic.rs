@@ -11,7 +11,7 @@
 use nalgebra::Vector3;
 use whiskerd::config::Config;
 use whiskerd::estimator::synthetic::{Scenario, SyntheticRun, Trajectory};
-use whiskerd::estimator::WindForceFilter;
+use whiskerd::estimator::{EstimatorError, WindForceFilter};
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -38,8 +38,10 @@ fn main() -> anyhow::Result<()> {
     );
     for _ in 0..16_000 {
         for ev in run.events().into_iter().flatten() {
-            if let Err(e) = ev.apply_to(&mut filter) {
-                eprintln!("t = {} µs: {e}", ev.time_us());
+            match ev.apply_to(&mut filter) {
+                // Whisker samples before the first odometry sample.
+                Ok(_) | Err(EstimatorError::NotInitialized) => {}
+                Err(e) => eprintln!("t = {} µs: {e}", ev.time_us()),
             }
         }
         if run.time_us().is_multiple_of(1_000_000) && run.time_us() > 0 {
