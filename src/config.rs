@@ -12,6 +12,9 @@ use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
+mod daemon;
+pub use daemon::{DaemonConfig, WhiskerSource};
+
 /// A configuration error: which file, which key, what is wrong.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -61,6 +64,9 @@ pub struct Config {
     /// Whisker sensor sampling and processing (optional; documented defaults).
     #[serde(default)]
     pub sensors: crate::sensor::settings::SensorsConfig,
+    /// Daemon: links, estimation loop, recording (optional, see [`DaemonConfig`]).
+    #[serde(default)]
+    pub daemon: DaemonConfig,
 }
 
 /// Rigid-body parameters of the vehicle (`eq:mav_dynamic_model`).
@@ -440,6 +446,7 @@ impl Config {
             return v.fail("filter.gate_probability", "must be within (0, 1)");
         }
         self.sensors.validate(file)?;
+        self.daemon.validate(&mut v)?;
         Ok(())
     }
 

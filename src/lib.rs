@@ -8,4 +8,5 @@
 pub mod config;
 pub mod estimator;
 pub mod model;
+pub mod pipeline;
 pub mod sensor;
