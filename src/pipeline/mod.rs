@@ -433,7 +433,8 @@ impl Pipeline {
         if self.usable() && est.status == FilterStatus::Running && !odo && !mot {
             h |= health::FILTER_OK;
         }
-        if !self.s.assume_no_touch && !(h & health::FILTER_OK != 0 && est.wind_touch_separable) {
+        let separable = h & health::FILTER_OK != 0 && est.wind_touch_separable;
+        if !(self.s.assume_no_touch || separable) {
             h |= health::NOT_SEPARABLE;
         }
         if self.s.whisker_source != WhiskerSource::None {

@@ -111,7 +111,7 @@ pub(crate) fn fly(
     // Start the timeline at a UNIX-like epoch, as the daemon's clock does.
     let t0 = 1_700_000_000_000_000u64;
     while run.time_us() < end {
-        if run.time_us() % 10_000 == 0 {
+        if run.time_us().is_multiple_of(10_000) {
             let mut tr = run.truth();
             tr.t_us += t0;
             truth.push(tr);

@@ -205,6 +205,8 @@ impl Report {
 }
 
 /// What the pipeline produces.
+// Outputs are produced at 10 Hz and moved once: a box per estimate would cost more.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Output {
     /// An estimate at an output tick.
