@@ -6,6 +6,7 @@
 #![warn(missing_docs)]
 
 pub mod config;
+pub mod daemon;
 pub mod estimator;
 pub mod model;
 pub mod pipeline;

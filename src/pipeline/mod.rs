@@ -29,6 +29,7 @@
 
 mod contact;
 mod reorder;
+pub mod synthetic;
 pub mod types;
 
 pub use contact::ContactDetector;

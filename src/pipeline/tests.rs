@@ -1,167 +1,17 @@
 //! Pipeline tests on model-consistent synthetic flights (`estimator::synthetic`), fed the
 //! way the daemon sees them: PWM per channel, raw magnetic fields, arrival jitter.
 
+use super::synthetic::{fly, reports, run_pipeline, Encoder};
 use super::*;
 use crate::config::Config;
-use crate::estimator::synthetic::{Event, Scenario, SyntheticRun, Truth};
+use crate::estimator::synthetic::{Scenario, Truth};
 use crate::estimator::MAX_WHISKERS;
-use nalgebra::{Matrix4, SMatrix, Vector3, Vector4};
+use nalgebra::Vector3;
 
 const BASE: &str = include_str!("../../config/hexarotor.toml");
-/// |b| of the magnet at rest [µT] (any value: the angles depend on ratios only).
-const B0_UT: f64 = 40.0;
 
 pub(crate) fn config(daemon: &str) -> Config {
     Config::from_toml_str(&format!("{BASE}\n[daemon]\n{daemon}\n"), "t.toml").unwrap()
-}
-
-/// Inverts the mixer (least-norm rotor thrusts for a wrench) and the PWM map.
-pub(crate) struct Encoder {
-    rotors: RotorModel,
-    a: SMatrix<f64, 4, 6>,
-    pwm: Vec<(f64, f64, u8)>,
-    polarity: Vec<(u8, f64)>,
-    offsets: Vec<[f64; 2]>,
-}
-
-impl Encoder {
-    pub(crate) fn new(cfg: &Config, offsets: &[[f64; 2]]) -> Self {
-        let rotors = RotorModel::from_config(cfg).unwrap();
-        assert_eq!(rotors.len(), 6);
-        // Column i: the wrench of 1 N of thrust on rotor i (the mixer is linear in thrust).
-        let mut a = SMatrix::<f64, 4, 6>::zeros();
-        for i in 0..6 {
-            let mut u = [0.0; 6];
-            u[i] = rotors.throttle_for_thrust(i, 1.0);
-            let w = rotors.mix(&u).unwrap().input;
-            a.set_column(
-                i,
-                &Vector4::new(w.f_cmd, w.tau_cmd_b.x, w.tau_cmd_b.y, w.tau_cmd_b.z),
-            );
-        }
-        Self {
-            rotors,
-            a,
-            pwm: cfg
-                .rotors
-                .iter()
-                .map(|r| (f64::from(r.pwm_min), f64::from(r.pwm_max), r.output_channel))
-                .collect(),
-            polarity: cfg
-                .whiskers
-                .iter()
-                .map(|w| (w.id, w.magnet.sign()))
-                .collect(),
-            offsets: if offsets.is_empty() {
-                vec![[0.0; 2]; cfg.whiskers.len()]
-            } else {
-                offsets.to_vec()
-            },
-        }
-    }
-
-    pub(crate) fn motors(&self, u: &ControlInput) -> MotorPwm {
-        let w = Vector4::new(u.f_cmd, u.tau_cmd_b.x, u.tau_cmd_b.y, u.tau_cmd_b.z);
-        let aat: Matrix4<f64> = self.a * self.a.transpose();
-        let t = self.a.transpose() * aat.try_inverse().unwrap() * w;
-        let mut pwm = [f32::NAN; MAX_CHANNELS];
-        for (i, &(lo, hi, ch)) in self.pwm.iter().enumerate() {
-            let thr = self.rotors.throttle_for_thrust(i, t[i]);
-            pwm[usize::from(ch) - 1] = (lo + thr * (hi - lo)) as f32;
-        }
-        MotorPwm { pwm_us: pwm }
-    }
-
-    /// Fields whose angles (`eq:from_b_to_theta`) minus the offsets are `theta`.
-    pub(crate) fn whiskers(&self, angles: &WhiskerAngles) -> WhiskerCycle {
-        let mut c = WhiskerCycle::default();
-        for (i, &(id, sign)) in self.polarity.iter().enumerate() {
-            let Some(th) = angles.theta[i] else { continue };
-            let (tx, ty) = (th.x + self.offsets[i][0], th.y + self.offsets[i][1]);
-            let bz = B0_UT / (1.0 + tx.tan().powi(2) + ty.tan().powi(2)).sqrt();
-            let b = Vector3::new(bz * ty.tan(), -bz * tx.tan(), bz) * sign;
-            c.push(WhiskerReading {
-                sensor_id: id,
-                status: whisker_status::OK,
-                b_ut: [b.x as f32, b.y as f32, b.z as f32],
-            });
-        }
-        c
-    }
-}
-
-/// A synthetic flight as pipeline inputs with their truth.
-pub(crate) struct Flight {
-    pub inputs: Vec<Input>,
-    pub truth: Vec<Truth>,
-}
-
-/// `duration_s` of `scenario`; truth every 10 ms.
-pub(crate) fn fly(
-    cfg: &Config,
-    scenario: Scenario,
-    seed: u64,
-    duration_s: f64,
-    enc: &Encoder,
-) -> Flight {
-    let mut run = SyntheticRun::new(cfg, scenario, seed);
-    let mut inputs = Vec::new();
-    let mut truth = Vec::new();
-    let end = (duration_s * 1e6) as u64;
-    // Start the timeline at a UNIX-like epoch, as the daemon's clock does.
-    let t0 = 1_700_000_000_000_000u64;
-    while run.time_us() < end {
-        if run.time_us().is_multiple_of(10_000) {
-            let mut tr = run.truth();
-            tr.t_us += t0;
-            truth.push(tr);
-        }
-        for e in run.events().into_iter().flatten() {
-            let t_us = e.time_us() + t0;
-            let kind = match e {
-                Event::Control(_, u) => InputKind::Motors(enc.motors(&u)),
-                Event::Odometry(_, o) => InputKind::Odometry(o),
-                Event::Whiskers(_, w) => InputKind::Whiskers(enc.whiskers(&w)),
-                Event::Airflow(..) => continue,
-            };
-            inputs.push(Input { t_us, kind });
-        }
-        run.advance();
-    }
-    Flight { inputs, truth }
-}
-
-/// Runs the pipeline over inputs arriving `delay(i)` µs after their sample time (arrival
-/// order = sorted arrival times, stable).
-pub(crate) fn run_pipeline(
-    cfg: &Config,
-    inputs: &[Input],
-    delay: impl Fn(usize) -> u64,
-) -> (Vec<Output>, Pipeline) {
-    let mut arrivals: Vec<(u64, Input)> = inputs
-        .iter()
-        .enumerate()
-        .map(|(i, inp)| (inp.t_us + delay(i), *inp))
-        .collect();
-    arrivals.sort_by_key(|(a, _)| *a);
-    let mut p = Pipeline::new(cfg, &[]).unwrap();
-    let mut out = Vec::new();
-    for (a, inp) in arrivals {
-        p.push(a, inp);
-        out.extend(p.drain_outputs());
-    }
-    p.flush();
-    out.extend(p.drain_outputs());
-    (out, p)
-}
-
-pub(crate) fn reports(out: &[Output]) -> Vec<Report> {
-    out.iter()
-        .filter_map(|o| match o {
-            Output::Estimate(r) => Some(*r),
-            _ => None,
-        })
-        .collect()
 }
 
 fn truth_at(truth: &[Truth], t: u64) -> &Truth {
@@ -498,4 +348,29 @@ fn same_inputs_same_outputs_bit_for_bit() {
     };
     assert_eq!(bits(&a), bits(&b));
     assert!(!bits(&a).is_empty());
+}
+
+#[test]
+fn whisker_to_estimate_latency_is_window_plus_tick_spacing() {
+    use super::synthetic::{quantile, whisker_latencies};
+    for (rate, window_ms) in [(10.0, 20.0), (50.0, 5.0)] {
+        let cfg = config(&format!(
+            "output_rate_hz = {rate}\nreorder_window_ms = {window_ms}"
+        ));
+        let enc = Encoder::new(&cfg, &[]);
+        let f = fly(&cfg, Scenario::default(), 1, 3.0, &enc);
+        let lat = whisker_latencies(&cfg, &f.inputs, 2_000);
+        assert!(lat.len() > 140, "{}", lat.len());
+        let period = (1e6 / rate) as u64;
+        let window = (window_ms * 1e3) as u64;
+        // At least the window and the delay; at most a tick period more, plus the 5 ms
+        // spacing of the synthetic inputs (the tick is emitted at the first input after it).
+        assert!(lat.iter().all(|&l| l >= window + 2_000), "{lat:?}");
+        assert!(
+            lat.iter().all(|&l| l <= period + window + 2_000 + 5_000),
+            "{lat:?}"
+        );
+        let (p50, p99) = (quantile(&lat, 0.5), quantile(&lat, 0.99));
+        assert!(p50 <= p99 && p99 <= period + window + 7_000, "{p50} {p99}");
+    }
 }
