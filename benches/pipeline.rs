@@ -31,7 +31,7 @@ fn inputs(cfg: &Config) -> Vec<Input> {
     let mut out: Vec<Input> = f
         .inputs
         .into_iter()
-        .filter(|i| !matches!(i.kind, InputKind::Motors(_)) || (i.t_us - t0) % 20_000 == 0)
+        .filter(|i| !matches!(i.kind, InputKind::Motors(_)) || (i.t_us - t0).is_multiple_of(20_000))
         .collect();
     for k in 0..2000u64 {
         out.push(Input {
