@@ -103,6 +103,11 @@ pub struct DragConfig {
     pub mu1: f64,
     /// Quadratic isotropic drag coefficient μ2 [N/(m/s)²] (`eq:drag_force`).
     pub mu2: f64,
+    /// Rotor (momentum) drag coefficient k_rd [N/(N·m/s)] (issue 7, PX4's MCOEF): in-plane
+    /// force per newton of total thrust per m/s of in-plane airflow
+    /// ([`crate::model::rotor_drag_w`]). 0 gives the paper's isotropic-only model.
+    #[serde(default)]
+    pub rotor_drag_coeff: f64,
 }
 
 /// Spin direction of a rotor seen from above.
@@ -337,6 +342,7 @@ impl Config {
         }
         v.non_negative("drag.mu1", self.drag.mu1)?;
         v.non_negative("drag.mu2", self.drag.mu2)?;
+        v.non_negative("drag.rotor_drag_coeff", self.drag.rotor_drag_coeff)?;
 
         if self.rotors.is_empty() {
             return v.fail("rotors", "at least one rotor is required");

@@ -1,7 +1,7 @@
 //! The filter output y of the paper: f_touch_w, v_wind_w, v_inf_b, f_drag_w with
 //! covariances, plus the total external force. v_inf_b and the forces get their
 //! covariances through the unscented transform of `eq:rel_airflow_in_body` and
-//! `eq:drag_force` over the relevant 9-dimensional part of the state.
+//! `eq:drag_force` (plus the rotor drag of [`crate::model::rotor_drag_w`]) over the relevant 9-dimensional part of the state.
 
 use super::filter::WindForceFilter;
 use super::state::idx;
@@ -62,15 +62,19 @@ impl WindForceFilter {
                 let qs = q * super::attitude::grp_to_quat(&v3(s, 0));
                 relative_airflow_b(&qs, &v3(s, 2), &v3(s, 1))
             });
-            // f_drag and f_drag + f_touch over (v, f_touch, v_wind).
+            // f_drag and f_drag + f_touch over (v, f_touch, v_wind). The rotor drag's
+            // thrust is the held f_cmd and its rotor axis the mean attitude's body z: the
+            // attitude's σ (~mrad) moves the in-plane projection by a negligible amount.
             let drag: DragModel = self.drag;
+            let z_b_w = q * Vector3::z();
+            let thrust = self.held_control().f_cmd;
             let p9f = sub_covariance::<9>(p, [idx::V, idx::F_TOUCH, idx::V_WIND]);
             let mut m9f = SVector::<f64, 9>::zeros();
             m9f.fixed_rows_mut::<3>(0).copy_from(&x.v_w);
             m9f.fixed_rows_mut::<3>(3).copy_from(&x.f_touch_w);
             m9f.fixed_rows_mut::<3>(6).copy_from(&x.v_wind_w);
             let forces = unscented_transform(&m9f, &p9f, &self.weights9, |s| {
-                let fd = drag.force_w(&v3(s, 2), &v3(s, 0));
+                let fd = drag.total_force_w(&v3(s, 2), &v3(s, 0), &z_b_w, thrust);
                 let fe = fd + v3(s, 1);
                 SVector::<f64, 6>::new(fd.x, fd.y, fd.z, fe.x, fe.y, fe.z)
             });

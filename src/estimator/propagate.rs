@@ -1,5 +1,6 @@
 //! Numerical integration of the process model (`eq:mav_dynamic_model` with random-walk
-//! f_touch and v_wind) over one prediction interval.
+//! f_touch and v_wind, drag `eq:drag_force` plus the rotor drag of
+//! [`crate::model::rotor_drag_w`]) over one prediction interval.
 //!
 //! Runge–Kutta 4 on (p, v, ω) with the attitude carried on the unit-quaternion manifold:
 //! the stage attitudes are `q_n ⊗ exp(c h ω_stage)` and the step's attitude is
@@ -89,7 +90,9 @@ impl ProcessModel {
         let g = self.body.gravity_w();
         // Everything but the drag is known at each stage.
         let base = |k: usize| (x.f_touch_w - rot.z_w[k] * f_cmd) * inv_m + g;
-        let acc = |k: usize, v: &Vector3<f64>| base(k) + self.drag.force_w(&x.v_wind_w, v) * inv_m;
+        let acc = |k: usize, v: &Vector3<f64>| {
+            base(k) + self.drag.total_force_w(&x.v_wind_w, v, &rot.z_w[k], f_cmd) * inv_m
+        };
         let v0 = x.v_w;
         let kv1 = acc(0, &v0);
         let v2 = v0 + kv1 * (0.5 * h);
@@ -199,7 +202,11 @@ mod tests {
     fn free_fall_is_exact_without_drag_and_reaches_terminal_speed_with_it() {
         let mut m = model();
         let drag = m.drag;
-        m.drag = DragModel { mu1: 0.0, mu2: 0.0 };
+        m.drag = DragModel {
+            mu1: 0.0,
+            mu2: 0.0,
+            k_rd: 0.0,
+        };
         let y = m.propagate(&State::default(), &ControlInput::default(), 50_000);
         // RK4 is exact for polynomial motion: p = ½ g t², v = g t.
         let t = 0.05;

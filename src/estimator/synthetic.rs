@@ -112,6 +112,10 @@ pub struct Scenario {
     pub whiskers: bool,
     /// Emit body-airflow samples.
     pub airflow: bool,
+    /// Rotor-drag coefficient of the truth \[N/(N·m/s)\] (issue 7); `None` = the config's
+    /// `drag.rotor_drag_coeff`. Lets a test fly truth with rotor drag against a filter
+    /// configured without it (and vice versa).
+    pub truth_rotor_drag_coeff: Option<f64>,
 }
 
 impl Default for Scenario {
@@ -126,6 +130,7 @@ impl Default for Scenario {
             measurement_noise: true,
             whiskers: true,
             airflow: false,
+            truth_rotor_drag_coeff: None,
         }
     }
 }
@@ -215,7 +220,10 @@ impl SyntheticRun {
     /// at the trajectory's start, level, at rest relative to the reference.
     pub fn new(cfg: &Config, scenario: Scenario, seed: u64) -> Self {
         let body = RigidBody::from_config(cfg);
-        let drag = DragModel::from_config(cfg);
+        let mut drag = DragModel::from_config(cfg);
+        if let Some(k) = scenario.truth_rotor_drag_coeff {
+            drag.k_rd = k;
+        }
         let mut whiskers = [None; MAX_WHISKERS];
         for (slot, w) in whiskers.iter_mut().zip(cfg.whiskers.iter()) {
             *slot = WhiskerGeometry::from_config(w);
@@ -269,7 +277,12 @@ impl SyntheticRun {
         Truth {
             t_us: self.t_us,
             state: self.x,
-            f_drag_w: self.drag.force_w(&self.x.v_wind_w, &self.x.v_w),
+            f_drag_w: self.drag.total_force_w(
+                &self.x.v_wind_w,
+                &self.x.v_w,
+                &(self.x.q_wb * Vector3::z()),
+                self.u.f_cmd,
+            ),
             v_air_b: relative_airflow_b(&self.x.q_wb, &self.x.v_wind_w, &self.x.v_w),
         }
     }
@@ -465,9 +478,11 @@ mod tests {
             t.state.p_w
         );
         assert!(t.state.v_w.norm() < 0.02, "{}", t.state.v_w);
-        // Hovering in 3 m/s wind: drag 0.2·3 + 0.07·9 = 1.23 N along +x.
+        // Hovering in 3 m/s wind: drag 0.2·3 + 0.07·9 = 1.23 N along +x, plus the rotor
+        // drag k_rd m g · 3 (0.385 N with the config's 0.01).
+        let rd = cfg.drag.rotor_drag_coeff * 1.31 * 9.80665 * 3.0;
         assert!(
-            (t.f_drag_w - Vector3::new(1.23, 0.0, 0.0)).norm() < 0.1,
+            (t.f_drag_w - Vector3::new(1.23 + rd, 0.0, 0.0)).norm() < 0.1,
             "{}",
             t.f_drag_w
         );
