@@ -637,6 +637,17 @@ mod tests {
     }
 
     #[test]
+    fn negative_rotor_drag() {
+        assert_eq!(
+            invalid_key(with("rotor_drag_coeff = 0.01", "rotor_drag_coeff = -0.01")),
+            "drag.rotor_drag_coeff"
+        );
+        // Absent means 0: the paper's isotropic-only model.
+        let c = with("rotor_drag_coeff = 0.01", "").unwrap();
+        assert_eq!(c.drag.rotor_drag_coeff, 0.0);
+    }
+
+    #[test]
     fn non_finite_number() {
         assert_eq!(invalid_key(with("\nmu1 = 0.20", "\nmu1 = nan")), "drag.mu1");
     }

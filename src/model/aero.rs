@@ -49,7 +49,12 @@ pub fn drag_force_w(v_inf: &Vector3<f64>, mu1: f64, mu2: f64) -> Vector3<f64> {
 /// part of the airflow. Airflow along the rotor axis gives no rotor drag; negative thrust
 /// (a numerical artefact) counts as zero.
 #[inline]
-pub fn rotor_drag_w(v_inf: &Vector3<f64>, z: &Vector3<f64>, thrust: f64, k_rd: f64) -> Vector3<f64> {
+pub fn rotor_drag_w(
+    v_inf: &Vector3<f64>,
+    z: &Vector3<f64>,
+    thrust: f64,
+    k_rd: f64,
+) -> Vector3<f64> {
     (v_inf - z * z.dot(v_inf)) * (k_rd * thrust.max(0.0))
 }
 
@@ -136,7 +141,11 @@ mod tests {
         assert!((f.x - 0.2e-9).abs() < 1e-18 && f.y == 0.0 && f.z == 0.0);
         // 3 m/s wind on a hovering vehicle: f = 0.2*3 + 0.07*9 = 1.23 N along the wind
         // (the paper's "about 1.2 N at 3 m/s").
-        let dm = DragModel { mu1, mu2, k_rd: 0.0 };
+        let dm = DragModel {
+            mu1,
+            mu2,
+            k_rd: 0.0,
+        };
         let f = dm.force_w(&Vector3::new(3.0, 0.0, 0.0), &Vector3::zeros());
         assert!((f - Vector3::new(1.23, 0.0, 0.0)).norm() < 1e-12);
     }
@@ -148,7 +157,10 @@ mod tests {
         let z = Vector3::new(0.0, 0.0, 1.0);
         let v = Vector3::new(-3.6, 0.0, 0.5);
         let f = rotor_drag_w(&v, &z, 12.85, 0.01);
-        assert!((f - Vector3::new(-0.01 * 12.85 * 3.6, 0.0, 0.0)).norm() < 1e-12, "{f}");
+        assert!(
+            (f - Vector3::new(-0.01 * 12.85 * 3.6, 0.0, 0.0)).norm() < 1e-12,
+            "{f}"
+        );
         // Flying north at 2 m/s in still air: airflow −x, the force opposes the motion.
         let f = rotor_drag_w(&Vector3::new(-2.0, 0.0, 0.0), &z, 10.0, 0.01);
         assert!((f.x + 0.2).abs() < 1e-12);
@@ -159,7 +171,11 @@ mod tests {
         let f = rotor_drag_w(&Vector3::new(3.0, 1.0, 0.0), &zt, 12.0, 0.01);
         assert!(f.dot(&zt).abs() < 1e-12 && f.norm() > 0.3);
         // The model adds it to the isotropic drag; k_rd = 0 is the paper's model.
-        let dm = DragModel { mu1: 0.2, mu2: 0.07, k_rd: 0.01 };
+        let dm = DragModel {
+            mu1: 0.2,
+            mu2: 0.07,
+            k_rd: 0.01,
+        };
         let tot = dm.total_force_w(&Vector3::new(3.6, 0.0, 0.0), &Vector3::zeros(), &z, 12.85);
         let iso = 0.2 * 3.6 + 0.07 * 3.6 * 3.6;
         assert!((tot.x - iso - 0.01 * 12.85 * 3.6).abs() < 1e-12, "{tot}");

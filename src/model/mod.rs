@@ -16,7 +16,8 @@ pub mod rotor;
 pub mod whisker;
 
 pub use aero::{
-    airflow_at_whisker_s, drag_force_w, relative_airflow_b, relative_airflow_w, rotor_drag_w, DragModel,
+    airflow_at_whisker_s, drag_force_w, relative_airflow_b, relative_airflow_w, rotor_drag_w,
+    DragModel,
 };
 pub use dynamics::{quaternion_derivative, RigidBody};
 pub use rotor::{ControlInput, RotorError, RotorModel, MAX_ROTORS};
