@@ -1,7 +1,8 @@
 //! The filter output y of the paper: f_touch_w, v_wind_w, v_inf_b, f_drag_w with
 //! covariances, plus the total external force. v_inf_b and the forces get their
 //! covariances through the unscented transform of `eq:rel_airflow_in_body` and
-//! `eq:drag_force` (plus the rotor drag of [`crate::model::rotor_drag_w`]) over the relevant 9-dimensional part of the state.
+//! `eq:drag_force` (plus the rotor drag of [`crate::model::rotor_drag_w`]) over the
+//! relevant 9-dimensional part of the state.
 
 use super::filter::WindForceFilter;
 use super::state::idx;
