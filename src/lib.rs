@@ -8,6 +8,7 @@
 pub mod config;
 pub mod daemon;
 pub mod estimator;
+pub mod lstm;
 pub mod model;
 pub mod pipeline;
 pub mod sensor;
