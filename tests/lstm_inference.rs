@@ -77,8 +77,18 @@ fn write_pytorch_layout(entries: &[Entry], metadata: Option<&str>) -> Vec<u8> {
 fn hand_entries() -> Vec<Entry> {
     let mut e = zero_entries();
     // Row 2H + 0 is unit 0's g gate in PyTorch's (i, f, g, o) order.
-    set(&mut e, "lstm.weight_ih_l0", 2 * HIDDEN_SIZE * INPUT_SIZE, 1.0);
-    set(&mut e, "lstm.weight_ih_l1", 2 * HIDDEN_SIZE * HIDDEN_SIZE, 2.0);
+    set(
+        &mut e,
+        "lstm.weight_ih_l0",
+        2 * HIDDEN_SIZE * INPUT_SIZE,
+        1.0,
+    );
+    set(
+        &mut e,
+        "lstm.weight_ih_l1",
+        2 * HIDDEN_SIZE * HIDDEN_SIZE,
+        2.0,
+    );
     set(&mut e, "fc.weight", 0, 1.0);
     // The output bias split over bias_ih/bias_hh would be wrong: fc has one bias.
     set(&mut e, "fc.bias", 1, 0.25);
@@ -101,7 +111,10 @@ fn pytorch_layout_file_gives_hand_computed_output() {
     let y = m.predict(&[x_first(0.5)]).unwrap();
     let want = Vector3::new(0.111_144_26, 0.25, -1.0);
     assert!((y - want).amax() < 1e-6, "{y} vs {want}");
-    assert_eq!(m.sigma_v_air_b, Vector3::new(0.3f32, 0.2, 0.4).cast::<f64>());
+    assert_eq!(
+        m.sigma_v_air_b,
+        Vector3::new(0.3f32, 0.2, 0.4).cast::<f64>()
+    );
 }
 
 #[test]
@@ -256,7 +269,10 @@ fn bad_files_give_typed_errors() {
     ));
     // Architecture mismatch in the metadata.
     assert!(matches!(
-        LstmModel::from_bytes(&write_pytorch_layout(&good, Some(r#"{"hidden_size":"32"}"#))),
+        LstmModel::from_bytes(&write_pytorch_layout(
+            &good,
+            Some(r#"{"hidden_size":"32"}"#)
+        )),
         Err(LstmError::Metadata { .. })
     ));
     // Truncated data section and garbage header.

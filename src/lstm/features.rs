@@ -117,6 +117,18 @@ impl FeatureAssembler {
         x
     }
 
+    /// Normalized throttles (configuration rotor order) from PWM pulse widths [µs] per
+    /// autopilot channel (channel k + 1 at index k), through the config's rotor model.
+    pub fn throttles_from_channels(&self, ch_us: &[f64]) -> Result<[f64; N_ROTORS], FeatureError> {
+        let mut u = [0.0; N_ROTORS];
+        for (i, ui) in u.iter_mut().enumerate() {
+            let k = usize::from(self.rotors.output_channel(i)).saturating_sub(1);
+            let p = ch_us.get(k).copied().unwrap_or(f64::NAN);
+            *ui = self.rotors.throttle_from_pwm(i, p)?.0;
+        }
+        Ok(u)
+    }
+
     /// Like [`Self::assemble`] with throttles from PWM pulse widths [µs] (configuration
     /// rotor order) through the config's rotor model (`throttle_from_pwm`, clamped to [0, 1]).
     pub fn assemble_pwm(

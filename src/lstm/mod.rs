@@ -267,11 +267,7 @@ fn positive<const R: usize>(f: &TensorFile, name: &str) -> Result<SVector<f32, R
     Ok(v)
 }
 
-fn put_mat<const R: usize, const C: usize>(
-    f: &mut TensorFile,
-    name: &str,
-    m: &SMatrix<f32, R, C>,
-) {
+fn put_mat<const R: usize, const C: usize>(f: &mut TensorFile, name: &str, m: &SMatrix<f32, R, C>) {
     // Row-major, as PyTorch stores it.
     let data = (0..R)
         .flat_map(|r| (0..C).map(move |c| m[(r, c)]))

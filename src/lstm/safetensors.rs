@@ -49,8 +49,8 @@ impl TensorFile {
         }
         let header = &bytes[8..8 + n as usize];
         let data = &bytes[8 + n as usize..];
-        let json: serde_json::Value = serde_json::from_slice(header)
-            .map_err(|e| fmt(format!("header is not JSON: {e}")))?;
+        let json: serde_json::Value =
+            serde_json::from_slice(header).map_err(|e| fmt(format!("header is not JSON: {e}")))?;
         let obj = json
             .as_object()
             .ok_or_else(|| fmt("header is not a JSON object".into()))?;

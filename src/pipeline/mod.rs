@@ -28,11 +28,13 @@
 //! explained by the drag model and the wind comes from drag alone, in 3-D.
 
 mod contact;
+pub mod lstm_source;
 mod reorder;
 pub mod synthetic;
 pub mod types;
 
 pub use contact::ContactDetector;
+pub use lstm_source::{LstmSource, LstmStep};
 pub use reorder::{Refused, ReorderBuffer, MAX_FUTURE_US};
 pub use types::*;
 
@@ -52,6 +54,9 @@ pub enum PipelineError {
     /// The filter rejected the configuration.
     #[error(transparent)]
     Estimator(#[from] EstimatorError),
+    /// The LSTM source does not fit the vehicle.
+    #[error(transparent)]
+    Lstm(#[from] crate::lstm::features::FeatureError),
     /// Offsets given for a different number of whiskers.
     #[error("{got} whisker offsets given, {want} whiskers configured")]
     Offsets {
@@ -105,6 +110,10 @@ pub struct Pipeline {
     last_health: Option<u32>,
     outputs: Vec<Output>,
     counters: PipelineCounters,
+    /// The LSTM airflow source, when selected ([`Self::set_lstm`]).
+    lstm: Option<LstmSource>,
+    /// The source of the latest fused airflow information.
+    last_airflow: AirflowSource,
 }
 
 fn us(s: f64) -> u64 {
@@ -179,6 +188,8 @@ impl Pipeline {
             last_health: None,
             outputs: Vec::with_capacity(64),
             counters: PipelineCounters::default(),
+            lstm: None,
+            last_airflow: AirflowSource::WhiskerModel,
         })
     }
 
@@ -202,12 +213,25 @@ impl Pipeline {
         self.reorder.len()
     }
 
-    /// The airflow source of the estimates.
+    /// Selects the LSTM airflow source (`airflow = lstm`): from now on every whisker cycle
+    /// with complete inputs fuses the LSTM's v_air_b with the model's σ through
+    /// `update_airflow`; incomplete cycles fall back to the whisker model.
+    pub fn set_lstm(
+        &mut self,
+        cfg: &Config,
+        model: crate::lstm::LstmModel,
+    ) -> Result<(), PipelineError> {
+        self.lstm = Some(LstmSource::new(cfg, model)?);
+        Ok(())
+    }
+
+    /// The airflow source of the estimates (with the LSTM selected: the source of the
+    /// latest whisker cycle, `WhiskerModel` during fallback).
     pub fn airflow_source(&self) -> AirflowSource {
         if self.s.assume_no_touch || self.s.whisker_source == WhiskerSource::None {
             AirflowSource::None
         } else {
-            AirflowSource::WhiskerModel
+            self.last_airflow
         }
     }
 
@@ -301,7 +325,12 @@ impl Pipeline {
         self.ticks_until(t);
         self.check_hold(t);
         match input.kind {
-            InputKind::Imu(_) => self.last_imu_us = Some(t),
+            InputKind::Imu(imu) => {
+                self.last_imu_us = Some(t);
+                if let Some(l) = self.lstm.as_mut() {
+                    l.on_imu(t, &imu);
+                }
+            }
             InputKind::Motors(m) => self.on_motors(t, &m),
             InputKind::Odometry(o) => self.on_odometry(t, &o),
             InputKind::Whiskers(w) => self.on_whiskers(t, &w),
@@ -323,6 +352,9 @@ impl Pipeline {
         };
         self.control = Some(u);
         self.last_motors_us = Some(t);
+        if let Some(l) = self.lstm.as_mut() {
+            l.on_motors(t, &ch);
+        }
         if self.usable() {
             if let Err(e) = self.filter.apply_control(t, &u) {
                 self.filter_error("motors", e);
@@ -401,6 +433,21 @@ impl Pipeline {
         if !any || self.s.assume_no_touch || !self.usable() {
             return;
         }
+        if let Some(l) = self.lstm.as_mut() {
+            let (imu_to, motors_to) = (self.s.imu_timeout_us, self.s.motors_timeout_us);
+            match l.step(t, &angles, imu_to, motors_to) {
+                LstmStep::Measurement(m) => {
+                    self.last_airflow = AirflowSource::Lstm;
+                    if let Err(e) = self.filter.update_airflow(t, &m) {
+                        self.filter_error("lstm airflow", e);
+                    }
+                    return;
+                }
+                LstmStep::Filling => {}
+                LstmStep::Incomplete => self.counters.lstm_fallbacks += 1,
+            }
+        }
+        self.last_airflow = AirflowSource::WhiskerModel;
         if let Err(e) = self.filter.update_whiskers(t, &angles) {
             self.filter_error("whiskers", e);
         }
@@ -509,5 +556,7 @@ impl Pipeline {
     }
 }
 
+#[cfg(test)]
+mod lstm_tests;
 #[cfg(test)]
 mod tests;

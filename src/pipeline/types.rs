@@ -262,4 +262,6 @@ pub struct PipelineCounters {
     pub resets: u64,
     /// Estimates produced.
     pub estimates: u64,
+    /// Whisker cycles where the LSTM source lacked an input and the whisker model was used.
+    pub lstm_fallbacks: u64,
 }
