@@ -143,7 +143,7 @@ impl TensorFile {
         }
         let mut h = serde_json::to_vec(&serde_json::Value::Object(header))
             .expect("a JSON map of strings and numbers serializes");
-        while h.len() % 8 != 0 {
+        while !h.len().is_multiple_of(8) {
             h.push(b' ');
         }
         let mut out = Vec::with_capacity(8 + h.len() + off);
