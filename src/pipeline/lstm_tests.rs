@@ -1,7 +1,8 @@
 //! The LSTM airflow source in the pipeline: fusion through `update_airflow` and the runtime
 //! fallback to the whisker model.
 
-use super::tests::{config, fly, reports, run_pipeline, Encoder, Flight};
+use super::synthetic::{fly, reports, run_pipeline, Encoder, Flight};
+use super::tests::config;
 use super::*;
 use crate::estimator::synthetic::Scenario;
 use crate::lstm::{LstmModel, LstmWeights, Normalisation};
