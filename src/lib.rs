@@ -12,3 +12,4 @@ pub mod lstm;
 pub mod model;
 pub mod pipeline;
 pub mod sensor;
+pub mod sysid;

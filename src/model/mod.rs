@@ -13,6 +13,7 @@
 pub mod aero;
 pub mod dynamics;
 pub mod rotor;
+pub mod wash;
 pub mod whisker;
 
 pub use aero::{
@@ -21,6 +22,7 @@ pub use aero::{
 };
 pub use dynamics::{quaternion_derivative, RigidBody};
 pub use rotor::{ControlInput, RotorError, RotorModel, MAX_ROTORS};
+pub use wash::prop_wash_b;
 pub use whisker::{
     field_to_angles, lumped_coefficient, whisker_deflection, FieldError, WhiskerGeometry,
 };

@@ -1,0 +1,279 @@
+//! Whisker coefficient identification (`subsec:sysid`, "Sensor parameters
+//! identification") with the propeller wash of issue 7.
+//!
+//! From flights without wind (`v_wind = 0`, so `v_inf_w = −v_w`), per sensor `i` the model
+//!
+//! `θ_i = c_i |v_s| [−v_s.y, v_s.x]` (`eq:whisker_measurement`),
+//! `v_s = R_B^Sᵀ (−R_W^Bᵀ v_w − ω_b × r_s_b + v_wash_b)`
+//! (`eq:rel_airflow_whisker_in_whisker_frame` plus [`crate::model::prop_wash_b`] with
+//! coefficient κ_i), is fitted in the least-squares sense over the whole flight: the
+//! paper's per-sample formula `c = |θ| / (|v_s| |[−v_s.y, v_s.x]|)` becomes the linear LS
+//! fit of θ on `|v_s| [−v_s.y, v_s.x]` when κ_i = 0 (reported as `coeff_paper`), and a
+//! Gauss–Newton fit of (c_i, κ_i) otherwise. Hover segments carry the wash information
+//! (there the only airflow is the wash); circle segments carry c_i.
+//!
+//! A sensor whose rod points along the rotor axis (the top whisker) sees the wash along its
+//! rod: no deflection, κ unobservable — reported as such.
+
+use super::{Flight, SysidError};
+use crate::config::Config;
+use crate::model::{
+    airflow_at_whisker_s, prop_wash_b, whisker_deflection, RotorModel, WhiskerGeometry,
+};
+use nalgebra::{Matrix2, Vector2, Vector3};
+use std::fmt;
+
+/// Options of the whisker fit.
+#[derive(Debug, Clone, Copy)]
+pub struct WhiskerOptions {
+    /// Real thrust = `thrust_scale` × the config's curve (from `sysid thrust`), used for
+    /// the wash's √T.
+    pub thrust_scale: f64,
+    /// One sample per this interval [s].
+    pub decimate: f64,
+    /// Fit the propeller wash (else the paper's model, κ = 0).
+    pub fit_wash: bool,
+}
+
+impl Default for WhiskerOptions {
+    fn default() -> Self {
+        Self {
+            thrust_scale: 1.0,
+            decimate: 0.04,
+            fit_wash: true,
+        }
+    }
+}
+
+/// Identification result of one sensor.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SensorFit {
+    /// Whisker id.
+    pub id: u8,
+    /// Samples used.
+    pub n: usize,
+    /// The configured coefficient [rad/(m/s)²].
+    pub coeff_config: f64,
+    /// The paper's model (no wash) LS coefficient.
+    pub coeff_paper: f64,
+    /// Identified c_i (with the wash term when fitted).
+    pub coeff: f64,
+    /// 95 % half-width of c_i.
+    pub coeff_ci95: f64,
+    /// Identified wash coefficient κ_i [(m/s)/√N] (0 when not fitted).
+    pub wash: f64,
+    /// 95 % half-width of κ_i (infinite when unobservable).
+    pub wash_ci95: f64,
+    /// Whether κ_i is observable from these data.
+    pub wash_observable: bool,
+    /// RMS residual of θ [rad] (both axes).
+    pub rms_residual: f64,
+    /// RMS residual of the paper's model [rad].
+    pub rms_residual_paper: f64,
+    /// Exponent n of `|θ| ∝ |v_s|^n` (quadratic law: 2); NaN if too few fast samples.
+    pub exponent: f64,
+}
+
+/// Result of `sysid whiskers`.
+#[derive(Debug, Clone)]
+pub struct WhiskerResult {
+    /// Per sensor, config order.
+    pub sensors: Vec<SensorFit>,
+}
+
+impl fmt::Display for WhiskerResult {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        writeln!(f, "whisker identification (no-wind flights, v_air = −v):")?;
+        writeln!(
+            f,
+            "  id      n   c_config   c_paper        c_i ± 95%           κ_wash ± 95% [(m/s)/√N]   rms θ [mrad] (paper)   n (θ∝|v|^n)"
+        )?;
+        for s in &self.sensors {
+            let wash = if s.wash_observable {
+                format!("{:8.4} ± {:.4}", s.wash, s.wash_ci95)
+            } else {
+                "  unobservable     ".to_string()
+            };
+            writeln!(
+                f,
+                "  {:2} {:6}   {:.5}   {:.5}   {:.5} ± {:.5}   {}        {:6.2} ({:6.2})        {:.2}",
+                s.id,
+                s.n,
+                s.coeff_config,
+                s.coeff_paper,
+                s.coeff,
+                s.coeff_ci95,
+                wash,
+                1e3 * s.rms_residual,
+                1e3 * s.rms_residual_paper,
+                s.exponent
+            )?;
+            if (s.exponent - 2.0).abs() > 0.3 {
+                writeln!(f, "  WARNING: sensor {}: deflection does not follow the quadratic law (n = {:.2})", s.id, s.exponent)?;
+            }
+        }
+        Ok(())
+    }
+}
+
+struct Obs {
+    theta: Vector2<f64>,
+    v_b: Vector3<f64>,
+    wash_unit: f64,
+}
+
+fn predict(g: &WhiskerGeometry, o: &Obs, c: f64, kappa: f64) -> Vector2<f64> {
+    let v_inf_b = o.v_b + Vector3::new(0.0, 0.0, kappa * o.wash_unit);
+    whisker_deflection(
+        &airflow_at_whisker_s(&v_inf_b, &Vector3::zeros(), &Vector3::zeros(), &g.r_bs),
+        c,
+    )
+}
+
+/// Identifies c_i (and κ_i) of every configured whisker.
+pub fn identify(
+    flights: &[Flight],
+    cfg: &Config,
+    opt: &WhiskerOptions,
+) -> Result<WhiskerResult, SysidError> {
+    let rotors = RotorModel::from_config(cfg).map_err(|e| SysidError::Config {
+        file: "config".into(),
+        message: e.to_string(),
+    })?;
+    let mut sensors = Vec::new();
+    for (k, wc) in cfg.whiskers.iter().enumerate() {
+        let geo = WhiskerGeometry::from_config(wc).ok_or(SysidError::Config {
+            file: "config".into(),
+            message: format!("whisker {}: invalid rotation", wc.id),
+        })?;
+        let mut obs = Vec::new();
+        for fl in flights {
+            let mut t_last = f64::NEG_INFINITY;
+            for s in &fl.samples {
+                let Some(th) = s.theta.get(k) else { continue };
+                let airborne =
+                    s.throttle[..s.n_rotors].iter().sum::<f64>() / s.n_rotors.max(1) as f64 > 0.1;
+                if !airborne || !th.iter().all(|x| x.is_finite()) || s.t - t_last < opt.decimate {
+                    continue;
+                }
+                t_last = s.t;
+                let thrust: Vec<f64> = (0..s.n_rotors.min(rotors.len()))
+                    .map(|i| opt.thrust_scale * rotors.thrust(i, s.throttle[i].clamp(0.0, 1.0)))
+                    .collect();
+                // Airflow at the sensor without wash, body frame (rotation lever arm included).
+                let v_inf_b =
+                    -s.q_wb.inverse_transform_vector(&s.v_w) - s.omega_b.cross(&geo.r_s_b);
+                obs.push(Obs {
+                    theta: *th,
+                    v_b: v_inf_b,
+                    wash_unit: prop_wash_b(1.0, &thrust).z,
+                });
+            }
+        }
+        let n = obs.len();
+        if n < 20 {
+            return Err(SysidError::TooFewSamples {
+                what: "whiskers",
+                have: n,
+                need: 20,
+            });
+        }
+        // Paper model: linear LS θ ≈ c φ, φ = |v_s| [−v_s.y, v_s.x].
+        let (mut num, mut den) = (0.0, 0.0);
+        for o in &obs {
+            let phi = predict(&geo, o, 1.0, 0.0);
+            num += phi.dot(&o.theta);
+            den += phi.norm_squared();
+        }
+        if den <= 0.0 {
+            return Err(SysidError::Singular { what: "whiskers" });
+        }
+        let c_paper = num / den;
+        let sse = |c: f64, kp: f64| {
+            obs.iter()
+                .map(|o| (o.theta - predict(&geo, o, c, kp)).norm_squared())
+                .sum::<f64>()
+        };
+        let rms_paper = (sse(c_paper, 0.0) / (2 * n) as f64).sqrt();
+        // Gauss–Newton on (c, κ).
+        let (mut c, mut kappa) = (c_paper, 0.0);
+        let mut info = Matrix2::zeros();
+        if opt.fit_wash {
+            for _ in 0..30 {
+                let mut jtj = Matrix2::zeros();
+                let mut jtr = Vector2::zeros();
+                let h = 1e-4;
+                for o in &obs {
+                    let p = predict(&geo, o, c, kappa);
+                    let r = o.theta - p;
+                    let dc = p / c;
+                    let dk = (predict(&geo, o, c, kappa + h) - predict(&geo, o, c, kappa - h))
+                        / (2.0 * h);
+                    for (rr, (a, b)) in r.iter().zip(dc.iter().zip(dk.iter())) {
+                        jtj += Matrix2::new(a * a, a * b, a * b, b * b);
+                        jtr += Vector2::new(a * rr, b * rr);
+                    }
+                }
+                info = jtj;
+                let Some(step) = jtj.try_inverse().map(|i| i * jtr) else {
+                    break;
+                };
+                c += step.x;
+                kappa += step.y;
+                if step.x.abs() < 1e-9 * c.abs() && step.y.abs() < 1e-7 {
+                    break;
+                }
+            }
+        }
+        let s_final = sse(c, kappa);
+        let s2 = s_final / (2 * n - 2) as f64;
+        let (coeff_ci95, wash_ci95) = match info.try_inverse() {
+            Some(cov) if opt.fit_wash => (
+                1.96 * (s2 * cov[(0, 0)]).sqrt(),
+                1.96 * (s2 * cov[(1, 1)]).sqrt(),
+            ),
+            _ => (
+                1.96 * (s_final / (2 * n - 1) as f64 / den).sqrt(),
+                f64::INFINITY,
+            ),
+        };
+        let wash_observable =
+            opt.fit_wash && wash_ci95.is_finite() && wash_ci95 < 0.5 * kappa.abs().max(0.05);
+        // Quadratic law: |θ| |v_s| / |v_s,xy| = c |v_s|^n.
+        let (mut sx, mut sy, mut sxx, mut sxy, mut m) = (0.0, 0.0, 0.0, 0.0, 0.0);
+        for o in &obs {
+            let v_s = geo
+                .r_bs
+                .tr_mul(&(o.v_b + Vector3::new(0.0, 0.0, kappa * o.wash_unit)));
+            let (sp, xy) = (v_s.norm(), v_s.xy().norm());
+            if sp > 1.0 && xy > 0.5 * sp && o.theta.norm() > 0.0 {
+                let (x, y) = (sp.ln(), (o.theta.norm() * sp / xy).ln());
+                sx += x;
+                sy += y;
+                sxx += x * x;
+                sxy += x * y;
+                m += 1.0;
+            }
+        }
+        let exponent = if m >= 20.0 && (m * sxx - sx * sx) > 1e-6 * m * m {
+            (m * sxy - sx * sy) / (m * sxx - sx * sx)
+        } else {
+            f64::NAN
+        };
+        sensors.push(SensorFit {
+            id: wc.id,
+            n,
+            coeff_config: wc.coeff,
+            coeff_paper: c_paper,
+            coeff: c,
+            coeff_ci95,
+            wash: kappa,
+            wash_ci95,
+            wash_observable,
+            rms_residual: (s_final / (2 * n) as f64).sqrt(),
+            rms_residual_paper: rms_paper,
+            exponent,
+        });
+    }
+    Ok(WhiskerResult { sensors })
+}
