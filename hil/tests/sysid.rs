@@ -6,7 +6,7 @@ use hil::scenario::Scenario;
 use hil::sim::Sim;
 use nalgebra::{Vector2, Vector3};
 use whiskerd::config::Config;
-use whiskerd::sysid::{self, drag, thrust, whiskers, Flight, Sample, MAX_ROTORS};
+use whiskerd::sysid::{drag, thrust, whiskers, Flight, Sample, MAX_ROTORS};
 
 fn vehicle() -> Config {
     Config::from_toml_str(
@@ -53,7 +53,7 @@ fn fly(cfg: &Config, sc: &Scenario, max_t: f64) -> (Flight, Sim) {
     let every = (0.02 / sim.dt()).round() as u64;
     while !sim.finished() && sim.time() < max_t {
         let out = sim.step();
-        if sim.steps() % every != 0 {
+        if !sim.steps().is_multiple_of(every) {
             continue;
         }
         let tr = out.truth;

@@ -285,7 +285,7 @@ pub fn least_squares(
     let svd = xtx.clone().svd(true, true);
     let smax = svd.singular_values.max();
     let smin = svd.singular_values.min();
-    if !(smin > 1e-12 * smax) {
+    if smin.is_nan() || smin <= 1e-12 * smax {
         return Err(SysidError::Singular { what });
     }
     let inv = svd
