@@ -7,6 +7,7 @@
 
 pub mod config;
 pub mod daemon;
+pub mod dialect;
 pub mod estimator;
 pub mod lstm;
 pub mod model;
