@@ -9,6 +9,7 @@ pub mod config;
 pub mod daemon;
 pub mod dialect;
 pub mod estimator;
+pub mod link;
 pub mod lstm;
 pub mod model;
 pub mod pipeline;
