@@ -85,7 +85,11 @@ mod tests {
     #[test]
     fn bad_parameters_are_sanitized() {
         // factor < 1 or NaN would shrink or stall the schedule: falls back to doubling.
-        let mut b = Backoff::new(Duration::from_millis(10), Duration::from_millis(5), f64::NAN);
+        let mut b = Backoff::new(
+            Duration::from_millis(10),
+            Duration::from_millis(5),
+            f64::NAN,
+        );
         // max below initial is raised to initial.
         assert_eq!(b.next_delay(), Duration::from_millis(10));
         assert_eq!(b.next_delay(), Duration::from_millis(10));

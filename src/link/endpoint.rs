@@ -259,7 +259,10 @@ fn parse_host_port(input: &str, rest: &str, listening: bool) -> Result<HostPort,
             });
         };
         if h.contains(':') {
-            return Err(bad_host(h, "IPv6 literals must be bracketed, e.g. [::1]:14550"));
+            return Err(bad_host(
+                h,
+                "IPv6 literals must be bracketed, e.g. [::1]:14550",
+            ));
         }
         (parse_host(h).map_err(|reason| bad_host(h, reason))?, p)
     };
@@ -307,7 +310,10 @@ fn parse_host(h: &str) -> Result<Host, &'static str> {
         if label.len() > 63 {
             return Err("DNS label longer than 63 characters");
         }
-        if !label.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-') {
+        if !label
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'-')
+        {
             return Err("invalid character in DNS name");
         }
         if label.starts_with('-') || label.ends_with('-') {
@@ -332,9 +338,18 @@ mod tests {
     #[test]
     fn good_connection_strings() {
         let cases: Vec<(&str, Endpoint)> = vec![
-            ("udpin:0.0.0.0:14550", Endpoint::UdpIn(hp(v4(0, 0, 0, 0), 14550))),
-            ("udpin:127.0.0.1:0", Endpoint::UdpIn(hp(v4(127, 0, 0, 1), 0))),
-            ("udpout:127.0.0.1:14550", Endpoint::UdpOut(hp(v4(127, 0, 0, 1), 14550))),
+            (
+                "udpin:0.0.0.0:14550",
+                Endpoint::UdpIn(hp(v4(0, 0, 0, 0), 14550)),
+            ),
+            (
+                "udpin:127.0.0.1:0",
+                Endpoint::UdpIn(hp(v4(127, 0, 0, 1), 0)),
+            ),
+            (
+                "udpout:127.0.0.1:14550",
+                Endpoint::UdpOut(hp(v4(127, 0, 0, 1), 14550)),
+            ),
             (
                 "udpout:[::1]:14551",
                 Endpoint::UdpOut(hp(Host::Ip(IpAddr::V6(Ipv6Addr::LOCALHOST)), 14551)),
@@ -347,7 +362,10 @@ mod tests {
                 "tcpout:fc-01.local:65535",
                 Endpoint::TcpOut(hp(Host::Name("fc-01.local".into()), 65535)),
             ),
-            ("tcpin:0.0.0.0:5760", Endpoint::TcpIn(hp(v4(0, 0, 0, 0), 5760))),
+            (
+                "tcpin:0.0.0.0:5760",
+                Endpoint::TcpIn(hp(v4(0, 0, 0, 0), 5760)),
+            ),
             (
                 "serial:/dev/ttyACM0:921600",
                 Endpoint::Serial {
@@ -385,37 +403,141 @@ mod tests {
         type Check = fn(&E) -> bool;
         let cases: Vec<(&str, Check)> = vec![
             ("", |e| matches!(e, E::UnknownScheme { .. })),
-            ("udp:127.0.0.1:14550", |e| matches!(e, E::UnknownScheme { scheme, .. } if scheme == "udp")),
-            ("UDPIN:0.0.0.0:14550", |e| matches!(e, E::UnknownScheme { .. })),
+            (
+                "udp:127.0.0.1:14550",
+                |e| matches!(e, E::UnknownScheme { scheme, .. } if scheme == "udp"),
+            ),
+            ("UDPIN:0.0.0.0:14550", |e| {
+                matches!(e, E::UnknownScheme { .. })
+            }),
             ("/dev/ttyUSB0", |e| matches!(e, E::UnknownScheme { .. })),
             ("udpin:0.0.0.0", |e| matches!(e, E::MissingPort { .. })),
-            ("udpout:127.0.0.1:", |e| matches!(e, E::BadPort { reason: "missing", .. })),
-            ("udpout:127.0.0.1:0", |e| matches!(e, E::BadPort { port, .. } if port == "0")),
+            ("udpout:127.0.0.1:", |e| {
+                matches!(
+                    e,
+                    E::BadPort {
+                        reason: "missing",
+                        ..
+                    }
+                )
+            }),
+            (
+                "udpout:127.0.0.1:0",
+                |e| matches!(e, E::BadPort { port, .. } if port == "0"),
+            ),
             ("tcpout:127.0.0.1:0", |e| matches!(e, E::BadPort { .. })),
-            ("udpin:0.0.0.0:65536", |e| matches!(e, E::BadPort { reason: "out of range 0..=65535", .. })),
-            ("udpin:0.0.0.0:99999999999", |e| matches!(e, E::BadPort { .. })),
-            ("udpin:0.0.0.0:-1", |e| matches!(e, E::BadPort { reason: "not a decimal number", .. })),
+            ("udpin:0.0.0.0:65536", |e| {
+                matches!(
+                    e,
+                    E::BadPort {
+                        reason: "out of range 0..=65535",
+                        ..
+                    }
+                )
+            }),
+            ("udpin:0.0.0.0:99999999999", |e| {
+                matches!(e, E::BadPort { .. })
+            }),
+            ("udpin:0.0.0.0:-1", |e| {
+                matches!(
+                    e,
+                    E::BadPort {
+                        reason: "not a decimal number",
+                        ..
+                    }
+                )
+            }),
             ("udpin:0.0.0.0:14550x", |e| matches!(e, E::BadPort { .. })),
             ("udpin:0.0.0.0: 14550", |e| matches!(e, E::BadPort { .. })),
-            ("udpout::14550", |e| matches!(e, E::BadHost { reason: "empty", .. })),
-            ("udpout:127.0.0.256:14550", |e| matches!(e, E::BadHost { reason: "not a valid IPv4 address", .. })),
+            ("udpout::14550", |e| {
+                matches!(
+                    e,
+                    E::BadHost {
+                        reason: "empty",
+                        ..
+                    }
+                )
+            }),
+            ("udpout:127.0.0.256:14550", |e| {
+                matches!(
+                    e,
+                    E::BadHost {
+                        reason: "not a valid IPv4 address",
+                        ..
+                    }
+                )
+            }),
             ("udpout:10.0.1:14550", |e| matches!(e, E::BadHost { .. })),
-            ("tcpout:bad_host:5760", |e| matches!(e, E::BadHost { reason: "invalid character in DNS name", .. })),
-            ("tcpout:-lead.example:5760", |e| matches!(e, E::BadHost { .. })),
-            ("tcpout:a..b:5760", |e| matches!(e, E::BadHost { reason: "empty DNS label", .. })),
+            ("tcpout:bad_host:5760", |e| {
+                matches!(
+                    e,
+                    E::BadHost {
+                        reason: "invalid character in DNS name",
+                        ..
+                    }
+                )
+            }),
+            ("tcpout:-lead.example:5760", |e| {
+                matches!(e, E::BadHost { .. })
+            }),
+            ("tcpout:a..b:5760", |e| {
+                matches!(
+                    e,
+                    E::BadHost {
+                        reason: "empty DNS label",
+                        ..
+                    }
+                )
+            }),
             ("udpout:::1:14550", |e| matches!(e, E::BadHost { .. })),
             ("udpout:[::1:14550", |e| matches!(e, E::BadHost { .. })),
-            ("udpout:[::g]:14550", |e| matches!(e, E::BadHost { reason: "not a valid IPv6 address", .. })),
+            ("udpout:[::g]:14550", |e| {
+                matches!(
+                    e,
+                    E::BadHost {
+                        reason: "not a valid IPv6 address",
+                        ..
+                    }
+                )
+            }),
             ("udpout:[::1]", |e| matches!(e, E::MissingPort { .. })),
             ("serial:", |e| matches!(e, E::MissingDevice { .. })),
             ("serial::57600", |e| matches!(e, E::MissingDevice { .. })),
             ("serial:/dev/ttyUSB0", |e| matches!(e, E::BadBaud { .. })),
-            ("serial:/dev/ttyUSB0:", |e| matches!(e, E::BadBaud { reason: "missing", .. })),
-            ("serial:/dev/ttyUSB0:fast", |e| matches!(e, E::BadBaud { reason: "not a decimal number", .. })),
+            ("serial:/dev/ttyUSB0:", |e| {
+                matches!(
+                    e,
+                    E::BadBaud {
+                        reason: "missing",
+                        ..
+                    }
+                )
+            }),
+            ("serial:/dev/ttyUSB0:fast", |e| {
+                matches!(
+                    e,
+                    E::BadBaud {
+                        reason: "not a decimal number",
+                        ..
+                    }
+                )
+            }),
             ("serial:/dev/ttyUSB0:0", |e| matches!(e, E::BadBaud { .. })),
-            ("serial:/dev/ttyUSB0:-57600", |e| matches!(e, E::BadBaud { .. })),
-            ("serial:/dev/ttyUSB0:99999999999", |e| matches!(e, E::BadBaud { reason: "too large", .. })),
-            ("serial:/dev/ttyUSB0:20000000", |e| matches!(e, E::BadBaud { .. })),
+            ("serial:/dev/ttyUSB0:-57600", |e| {
+                matches!(e, E::BadBaud { .. })
+            }),
+            ("serial:/dev/ttyUSB0:99999999999", |e| {
+                matches!(
+                    e,
+                    E::BadBaud {
+                        reason: "too large",
+                        ..
+                    }
+                )
+            }),
+            ("serial:/dev/ttyUSB0:20000000", |e| {
+                matches!(e, E::BadBaud { .. })
+            }),
         ];
         for (text, check) in cases {
             match text.parse::<Endpoint>() {

@@ -290,16 +290,32 @@ mod tests {
     }
 
     /// Simulates a remote clock `r(t) = (t - t_boot)·(1 + rate_err)` sampled at 100 Hz.
+    struct Clock {
+        /// Local start [µs].
+        t0: i64,
+        /// Duration [s].
+        dur_s: f64,
+        /// Local time of the remote clock's zero [µs].
+        t_boot: i64,
+        /// Remote rate error (1e-6 = 1 ppm fast).
+        rate_err: f64,
+        /// Minimum link delay [µs].
+        base_delay: f64,
+    }
+
     fn run(
         al: &mut ClockAligner,
         rng: &mut Rng,
-        t0: i64,
-        dur_s: f64,
-        t_boot: i64,
-        rate_err: f64,
-        base_delay: f64,
+        c: Clock,
         mut check: impl FnMut(i64, i64, Aligned),
     ) {
+        let Clock {
+            t0,
+            dur_s,
+            t_boot,
+            rate_err,
+            base_delay,
+        } = c;
         let n = (dur_s * 100.0) as i64;
         for k in 0..n {
             let t_tx = t0 + k * 10_000;
@@ -316,14 +332,25 @@ mod tests {
         let mut rng = Rng(0x1234_5678);
         let mut worst_raw = 0i64;
         let mut worst = 0i64;
-        run(&mut al, &mut rng, 7_000_000, 20.0, 3_000_000, 0.0, 1_000.0, |t_tx, t_rx, a| {
-            assert!(a.reset.is_none());
-            assert!(a.local_us <= t_rx);
-            if t_tx > 9_000_000 {
-                worst_raw = worst_raw.max(t_rx - t_tx);
-                worst = worst.max((a.local_us - t_tx - 1_000).abs());
-            }
-        });
+        run(
+            &mut al,
+            &mut rng,
+            Clock {
+                t0: 7_000_000,
+                dur_s: 20.0,
+                t_boot: 3_000_000,
+                rate_err: 0.0,
+                base_delay: 1_000.0,
+            },
+            |t_tx, t_rx, a| {
+                assert!(a.reset.is_none());
+                assert!(a.local_us <= t_rx);
+                if t_tx > 9_000_000 {
+                    worst_raw = worst_raw.max(t_rx - t_tx);
+                    worst = worst.max((a.local_us - t_tx - 1_000).abs());
+                }
+            },
+        );
         // Raw receive times are off by up to ~330 ms; aligned times by < 0.5 ms beyond
         // the 1 ms minimum link delay (which is unobservable one-way).
         assert!(worst_raw > 250_000, "{worst_raw}");
@@ -336,13 +363,28 @@ mod tests {
         let mut al = ClockAligner::default();
         let mut rng = Rng(42);
         let mut worst = 0i64;
-        run(&mut al, &mut rng, 1_000_000, 60.0, 0, 200e-6, 500.0, |t_tx, _, a| {
-            assert!(a.reset.is_none());
-            if t_tx > 8_000_000 {
-                worst = worst.max((a.local_us - t_tx - 500).abs());
-            }
-        });
-        assert!((al.drift_ppm() + 200.0).abs() < 20.0, "drift {} ppm", al.drift_ppm());
+        run(
+            &mut al,
+            &mut rng,
+            Clock {
+                t0: 1_000_000,
+                dur_s: 60.0,
+                t_boot: 0,
+                rate_err: 200e-6,
+                base_delay: 500.0,
+            },
+            |t_tx, _, a| {
+                assert!(a.reset.is_none());
+                if t_tx > 8_000_000 {
+                    worst = worst.max((a.local_us - t_tx - 500).abs());
+                }
+            },
+        );
+        assert!(
+            (al.drift_ppm() + 200.0).abs() < 20.0,
+            "drift {} ppm",
+            al.drift_ppm()
+        );
         assert!(worst < 800, "worst aligned error under drift {worst} µs");
         // Without drift tracking, a 5 s sliding minimum lags by 200 ppm · 5 s = 1 ms.
     }
@@ -351,20 +393,40 @@ mod tests {
     fn reboot_resets_and_recovers() {
         let mut al = ClockAligner::default();
         let mut rng = Rng(7);
-        run(&mut al, &mut rng, 0, 30.0, -10_000_000, 0.0, 1_000.0, |_, _, a| {
-            assert!(a.reset.is_none())
-        });
+        run(
+            &mut al,
+            &mut rng,
+            Clock {
+                t0: 0,
+                dur_s: 30.0,
+                t_boot: -10_000_000,
+                rate_err: 0.0,
+                base_delay: 1_000.0,
+            },
+            |_, _, a| assert!(a.reset.is_none()),
+        );
         // The autopilot reboots at t = 31 s: its clock restarts from 0.
         let mut resets = Vec::new();
         let mut worst_after_1s = 0i64;
-        run(&mut al, &mut rng, 31_000_000, 10.0, 31_000_000, 0.0, 1_000.0, |t_tx, _, a| {
-            if let Some(r) = a.reset {
-                resets.push((t_tx, r));
-            }
-            if t_tx > 33_000_000 {
-                worst_after_1s = worst_after_1s.max((a.local_us - t_tx - 1_000).abs());
-            }
-        });
+        run(
+            &mut al,
+            &mut rng,
+            Clock {
+                t0: 31_000_000,
+                dur_s: 10.0,
+                t_boot: 31_000_000,
+                rate_err: 0.0,
+                base_delay: 1_000.0,
+            },
+            |t_tx, _, a| {
+                if let Some(r) = a.reset {
+                    resets.push((t_tx, r));
+                }
+                if t_tx > 33_000_000 {
+                    worst_after_1s = worst_after_1s.max((a.local_us - t_tx - 1_000).abs());
+                }
+            },
+        );
         assert_eq!(resets, vec![(31_000_000, ClockReset::RemoteWentBack)]);
         assert_eq!(al.resets(), 1);
         assert!(worst_after_1s < 500, "{worst_after_1s} µs");

@@ -1,0 +1,1257 @@
+//! The link task: one per endpoint. It owns the transport, frames and decodes, learns the
+//! identity, sends HEARTBEAT, requests streams and emits [`LinkEvent`]s; the daemon talks
+//! to it through a [`LinkHandle`].
+
+use super::backoff::Backoff;
+use super::counters::{add, inc, CounterSnapshot, LinkCounters};
+use super::endpoint::Endpoint;
+use super::framing::{encode_v2, Decoded, FrameDecoder, FrameError};
+use super::inputs::{DecodeOutcome, Decoder, DecoderConfig, InputEvent};
+use super::outputs;
+use super::streams::{
+    stream_set, Autopilot, RequesterConfig, StreamRates, StreamRequester, StreamState,
+};
+use super::timesync::ClockReset;
+use super::transport::{self, AnyTransport, Transport};
+use crate::dialect::{self as d, MavMessage};
+use mavlink_core::{MavHeader, Message};
+use std::net::SocketAddr;
+use std::sync::atomic::{AtomicI32, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::net::TcpListener;
+use tokio::sync::{mpsc, watch};
+use tokio::time::{Instant, MissedTickBehavior};
+
+/// MAV_COMP_ID_ONBOARD_COMPUTER.
+pub const DEFAULT_COMPONENT_ID: u8 = 191;
+
+/// The system id the daemon uses, shared between the autopilot link (which may learn it)
+/// and output-only links.
+#[derive(Debug, Clone, Default)]
+pub struct SharedIdentity(Arc<AtomicI32>);
+
+impl SharedIdentity {
+    /// Unknown until learned or set.
+    pub fn unknown() -> Self {
+        Self(Arc::new(AtomicI32::new(-1)))
+    }
+    /// A fixed system id.
+    pub fn fixed(system_id: u8) -> Self {
+        Self(Arc::new(AtomicI32::new(i32::from(system_id))))
+    }
+    /// The system id, if known.
+    pub fn get(&self) -> Option<u8> {
+        u8::try_from(self.0.load(Ordering::Relaxed)).ok()
+    }
+    fn set(&self, v: u8) {
+        self.0.store(i32::from(v), Ordering::Relaxed);
+    }
+}
+
+/// An accepted input source besides the autopilot (e.g. a whisker bridge component).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SourceId {
+    /// System id; `None` = the autopilot's.
+    pub system_id: Option<u8>,
+    /// Component id.
+    pub component_id: u8,
+}
+
+/// What the link does.
+#[derive(Debug, Clone)]
+pub enum LinkRole {
+    /// The autopilot link: learns the autopilot, requests streams, decodes inputs.
+    Autopilot {
+        /// Autopilot system id; `None` = the first flight controller heard.
+        system_id: Option<u8>,
+        /// Autopilot component id; `None` = the first flight controller heard (preferring
+        /// MAV_COMP_ID_AUTOPILOT1).
+        component_id: Option<u8>,
+        /// Further accepted input sources (WHISKER_RAW from a bridge component).
+        extra_sources: Vec<SourceId>,
+        /// Request streams with SET_MESSAGE_INTERVAL.
+        request_streams: bool,
+        /// Requested rates.
+        rates: StreamRates,
+    },
+    /// An extra output endpoint (a GCS): sends what it is given plus HEARTBEAT; what it
+    /// receives is counted and dropped.
+    Output,
+}
+
+/// Configuration of one link.
+#[derive(Debug, Clone)]
+pub struct LinkConfig {
+    /// Where to connect.
+    pub endpoint: Endpoint,
+    /// Autopilot link or extra output.
+    pub role: LinkRole,
+    /// Our system id (fixed, or learned by the autopilot link).
+    pub identity: SharedIdentity,
+    /// Our component id (default 191).
+    pub component_id: u8,
+    /// HEARTBEAT period (default 1 s).
+    pub heartbeat_period: Duration,
+    /// Stream-request retry tuning.
+    pub requester: RequesterConfig,
+    /// Input decoding tuning.
+    pub decoder: DecoderConfig,
+    /// Re-open back-off, first delay (default 100 ms).
+    pub backoff_initial: Duration,
+    /// Re-open back-off cap (default 5 s).
+    pub backoff_max: Duration,
+    /// Also emit every frame received and sent, with raw bytes (for the recorder).
+    pub forward_frames: bool,
+    /// Capacity of the event queue (default 4096).
+    pub event_queue: usize,
+    /// Capacity of the outgoing queue (default 256).
+    pub out_queue: usize,
+    /// The daemon's clock epoch: event times are µs since it.
+    pub epoch: Instant,
+}
+
+impl LinkConfig {
+    /// An autopilot link that learns everything from HEARTBEAT.
+    pub fn autopilot(endpoint: Endpoint) -> Self {
+        Self::base(
+            endpoint,
+            LinkRole::Autopilot {
+                system_id: None,
+                component_id: None,
+                extra_sources: Vec::new(),
+                request_streams: true,
+                rates: StreamRates::default(),
+            },
+            SharedIdentity::unknown(),
+        )
+    }
+
+    /// An extra output link sharing `identity` with the autopilot link.
+    pub fn output(endpoint: Endpoint, identity: SharedIdentity) -> Self {
+        Self::base(endpoint, LinkRole::Output, identity)
+    }
+
+    fn base(endpoint: Endpoint, role: LinkRole, identity: SharedIdentity) -> Self {
+        Self {
+            endpoint,
+            role,
+            identity,
+            component_id: DEFAULT_COMPONENT_ID,
+            heartbeat_period: Duration::from_secs(1),
+            requester: RequesterConfig::default(),
+            decoder: DecoderConfig::default(),
+            backoff_initial: Duration::from_millis(100),
+            backoff_max: Duration::from_secs(5),
+            forward_frames: false,
+            event_queue: 4096,
+            out_queue: 256,
+            epoch: Instant::now(),
+        }
+    }
+}
+
+/// A frame as received or sent, for recording.
+#[derive(Debug, Clone)]
+pub struct FrameRecord {
+    /// Daemon clock [µs].
+    pub t_us: i64,
+    /// Wall clock, µs since the UNIX epoch (the `.tlog` timestamp).
+    pub wall_us: u64,
+    /// Header.
+    pub header: MavHeader,
+    /// The message.
+    pub msg: MavMessage,
+    /// The exact frame bytes.
+    pub raw: Vec<u8>,
+}
+
+/// The flight controller found on the link.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct AutopilotInfo {
+    /// Its system id.
+    pub system_id: u8,
+    /// Its component id.
+    pub component_id: u8,
+    /// Its flight stack.
+    pub kind: Autopilot,
+}
+
+/// What a link reports.
+#[derive(Debug, Clone)]
+pub enum LinkEvent {
+    /// An estimator input from an accepted source.
+    Input(InputEvent),
+    /// The autopilot was identified (first HEARTBEAT).
+    AutopilotDetected(AutopilotInfo),
+    /// A source's clock restarted or jumped (autopilot reboot when `component_id` is the
+    /// autopilot's); the time alignment was reset and streams are requested again.
+    ClockReset {
+        /// Component whose clock reset.
+        component_id: u8,
+        /// Why.
+        why: ClockReset,
+    },
+    /// The transport is (re)connected.
+    Connected,
+    /// The transport was lost (TCP/serial); it is re-opened with back-off.
+    Disconnected,
+    /// A frame received (only with `forward_frames`).
+    Received(FrameRecord),
+    /// A frame sent (only with `forward_frames`).
+    Sent(FrameRecord),
+}
+
+/// Slowly changing link state, for status displays and tests.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct LinkStatus {
+    /// Transport up.
+    pub connected: bool,
+    /// Local address (UDP socket or TCP listener), e.g. to learn a port chosen by the OS.
+    pub local_addr: Option<SocketAddr>,
+    /// Our system id, once known.
+    pub system_id: Option<u8>,
+    /// The autopilot, once detected.
+    pub autopilot: Option<AutopilotInfo>,
+    /// Stream requests: (message id, state, measured rate [Hz]).
+    pub streams: Vec<(u32, StreamState, f64)>,
+}
+
+/// A cloneable sender of outgoing messages (non-blocking; drops are counted).
+#[derive(Debug, Clone)]
+pub struct LinkSender {
+    tx: mpsc::Sender<MavMessage>,
+    counters: Arc<LinkCounters>,
+}
+
+impl LinkSender {
+    /// Queues `msg`; returns false (and counts it) if the queue is full or the link ended.
+    pub fn send(&self, msg: MavMessage) -> bool {
+        match self.tx.try_send(msg) {
+            Ok(()) => true,
+            Err(_) => {
+                inc(&self.counters.tx_dropped_queue_full);
+                false
+            }
+        }
+    }
+}
+
+/// The daemon's side of a link.
+pub struct LinkHandle {
+    /// Events from the link (inputs, detection, frames).
+    pub events: mpsc::Receiver<LinkEvent>,
+    sender: LinkSender,
+    counters: Arc<LinkCounters>,
+    status: watch::Receiver<LinkStatus>,
+    identity: SharedIdentity,
+    shutdown: watch::Sender<bool>,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl LinkHandle {
+    /// A sender for outgoing messages.
+    pub fn sender(&self) -> LinkSender {
+        self.sender.clone()
+    }
+    /// Queues one outgoing message (see [`LinkSender::send`]).
+    pub fn send(&self, msg: MavMessage) -> bool {
+        self.sender.send(msg)
+    }
+    /// The counters now.
+    pub fn counters(&self) -> CounterSnapshot {
+        self.counters.snapshot()
+    }
+    /// The live counters.
+    pub fn counters_ref(&self) -> Arc<LinkCounters> {
+        self.counters.clone()
+    }
+    /// The current status.
+    pub fn status(&self) -> LinkStatus {
+        self.status.borrow().clone()
+    }
+    /// A watch on the status (await changes).
+    pub fn status_watch(&self) -> watch::Receiver<LinkStatus> {
+        self.status.clone()
+    }
+    /// The shared identity (hand it to output links).
+    pub fn identity(&self) -> SharedIdentity {
+        self.identity.clone()
+    }
+    /// Stops the task and waits for it.
+    pub async fn shutdown(self) {
+        let _ = self.shutdown.send(true);
+        let _ = self.task.await;
+    }
+}
+
+/// Starts a link task on the current tokio runtime.
+pub fn spawn(cfg: LinkConfig) -> LinkHandle {
+    let counters = Arc::new(LinkCounters::default());
+    let (ev_tx, ev_rx) = mpsc::channel(cfg.event_queue.max(1));
+    let (out_tx, out_rx) = mpsc::channel(cfg.out_queue.max(1));
+    let (status_tx, status_rx) = watch::channel(LinkStatus::default());
+    let (sd_tx, sd_rx) = watch::channel(false);
+    let identity = cfg.identity.clone();
+    let task = LinkTask::new(cfg, counters.clone(), ev_tx, out_rx, status_tx, sd_rx);
+    let task = tokio::spawn(task.run());
+    LinkHandle {
+        events: ev_rx,
+        sender: LinkSender {
+            tx: out_tx,
+            counters: counters.clone(),
+        },
+        counters,
+        status: status_rx,
+        identity,
+        shutdown: sd_tx,
+        task,
+    }
+}
+
+/// Sends every message to several links (the autopilot link plus GCS outputs).
+#[derive(Debug, Clone, Default)]
+pub struct OutputFanout {
+    senders: Vec<LinkSender>,
+}
+
+impl OutputFanout {
+    /// An empty fan-out.
+    pub fn new() -> Self {
+        Self::default()
+    }
+    /// Adds a destination.
+    pub fn add(&mut self, s: LinkSender) {
+        self.senders.push(s);
+    }
+    /// Number of destinations.
+    pub fn len(&self) -> usize {
+        self.senders.len()
+    }
+    /// No destination.
+    pub fn is_empty(&self) -> bool {
+        self.senders.is_empty()
+    }
+    /// Queues `msg` on every destination; returns how many accepted it.
+    pub fn send(&self, msg: &MavMessage) -> usize {
+        self.senders.iter().filter(|s| s.send(msg.clone())).count()
+    }
+}
+
+enum SessionEnd {
+    Shutdown,
+    Lost,
+}
+
+struct LinkTask {
+    cfg: LinkConfig,
+    counters: Arc<LinkCounters>,
+    events: mpsc::Sender<LinkEvent>,
+    out_rx: mpsc::Receiver<MavMessage>,
+    status: watch::Sender<LinkStatus>,
+    shutdown: watch::Receiver<bool>,
+    framer: FrameDecoder,
+    decoder: Decoder,
+    autopilot: Option<AutopilotInfo>,
+    requester: Option<StreamRequester>,
+    sequence: u8,
+    backoff: Backoff,
+}
+
+fn wall_us() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_micros() as u64)
+        .unwrap_or(0)
+}
+
+impl LinkTask {
+    fn new(
+        cfg: LinkConfig,
+        counters: Arc<LinkCounters>,
+        events: mpsc::Sender<LinkEvent>,
+        out_rx: mpsc::Receiver<MavMessage>,
+        status: watch::Sender<LinkStatus>,
+        shutdown: watch::Receiver<bool>,
+    ) -> Self {
+        let decoder = Decoder::new(cfg.decoder.clone());
+        let backoff = Backoff::new(cfg.backoff_initial, cfg.backoff_max, 2.0);
+        Self {
+            cfg,
+            counters,
+            events,
+            out_rx,
+            status,
+            shutdown,
+            framer: FrameDecoder::new(),
+            decoder,
+            autopilot: None,
+            requester: None,
+            sequence: 0,
+            backoff,
+        }
+    }
+
+    fn now_us(&self) -> i64 {
+        Instant::now()
+            .saturating_duration_since(self.cfg.epoch)
+            .as_micros() as i64
+    }
+
+    fn emit(&self, ev: LinkEvent) {
+        if self.events.try_send(ev).is_err() {
+            inc(&self.counters.events_dropped);
+        }
+    }
+
+    fn update_status(&self, f: impl FnOnce(&mut LinkStatus)) {
+        self.status.send_modify(f);
+    }
+
+    async fn run(mut self) {
+        let endpoint = self.cfg.endpoint.clone();
+        tracing::info!(%endpoint, "link starting");
+        self.update_status(|s| s.system_id = self.cfg.identity.get());
+        let mut listener: Option<TcpListener> = None;
+        loop {
+            if *self.shutdown.borrow() {
+                return;
+            }
+            // tcpin: bind once, publish the address, then wait for a peer.
+            if let (Endpoint::TcpIn(hp), None) = (&endpoint, &listener) {
+                match TcpListener::bind(hp.to_socket_string()).await {
+                    Ok(l) => {
+                        let addr = l.local_addr().ok();
+                        self.update_status(|s| s.local_addr = addr);
+                        listener = Some(l);
+                    }
+                    Err(e) => {
+                        if !self.failed_open(&endpoint, &e).await {
+                            return;
+                        }
+                        continue;
+                    }
+                }
+            }
+            let opened = tokio::select! {
+                r = transport::open(&endpoint, &mut listener) => r,
+                _ = self.shutdown.changed() => return,
+            };
+            let t = match opened {
+                Ok(t) => t,
+                Err(e) => {
+                    if !self.failed_open(&endpoint, &e).await {
+                        return;
+                    }
+                    continue;
+                }
+            };
+            let addr = transport::local_addr(Some(&t), listener.as_ref());
+            self.update_status(|s| {
+                s.connected = true;
+                s.local_addr = addr;
+            });
+            self.emit(LinkEvent::Connected);
+            tracing::info!(%endpoint, ?addr, "link connected");
+            match self.session(t).await {
+                SessionEnd::Shutdown => return,
+                SessionEnd::Lost => {
+                    if let Some(FrameError::Truncated { .. }) = self.framer.flush_partial() {
+                        inc(&self.counters.rx_truncated);
+                    }
+                    self.update_status(|s| s.connected = false);
+                    self.emit(LinkEvent::Disconnected);
+                    inc(&self.counters.reconnects);
+                    let delay = self.backoff.next_delay();
+                    tracing::warn!(%endpoint, ?delay, "link lost, re-opening after back-off");
+                    tokio::select! {
+                        _ = tokio::time::sleep(delay) => {}
+                        _ = self.shutdown.changed() => return,
+                    }
+                }
+            }
+        }
+    }
+
+    /// Counts a failed open and waits the back-off; false on shutdown.
+    async fn failed_open(&mut self, endpoint: &Endpoint, e: &std::io::Error) -> bool {
+        inc(&self.counters.connect_failures);
+        let delay = self.backoff.next_delay();
+        if self.backoff.attempts() <= 3 || self.backoff.attempts().is_multiple_of(20) {
+            tracing::warn!(%endpoint, error = %e, ?delay, "cannot open link, retrying");
+        }
+        tokio::select! {
+            _ = tokio::time::sleep(delay) => true,
+            _ = self.shutdown.changed() => false,
+        }
+    }
+
+    async fn session(&mut self, mut t: AnyTransport) -> SessionEnd {
+        // A whole datagram for UDP; small reads for streams keep the decoder's buffer short.
+        let cap = if t.is_datagram() { 65_536 } else { 4_096 };
+        let mut buf = vec![0u8; cap];
+        let mut hb = tokio::time::interval(self.cfg.heartbeat_period);
+        hb.set_missed_tick_behavior(MissedTickBehavior::Delay);
+        let mut poll = tokio::time::interval(Duration::from_millis(100));
+        poll.set_missed_tick_behavior(MissedTickBehavior::Delay);
+        let mut io_errors_logged = 0u32;
+        loop {
+            tokio::select! {
+                _ = self.shutdown.changed() => return SessionEnd::Shutdown,
+                r = t.recv(&mut buf[..cap]) => match r {
+                    Ok(n) => {
+                        add(&self.counters.rx_bytes, n as u64);
+                        self.framer.push(&buf[..n]);
+                        let datagram = t.is_datagram();
+                        if self.drain_frames(&mut t, datagram).await.is_err() {
+                            return SessionEnd::Lost;
+                        }
+                    }
+                    Err(e) => {
+                        inc(&self.counters.rx_io_errors);
+                        if t.is_datagram() {
+                            // UDP never reconnects (e.g. ICMP port unreachable on Linux).
+                            io_errors_logged += 1;
+                            if io_errors_logged <= 3 || io_errors_logged.is_multiple_of(100) {
+                                tracing::warn!(error = %e, "UDP receive error (counted, ignored)");
+                            }
+                            continue;
+                        }
+                        tracing::warn!(error = %e, "link receive failed");
+                        return SessionEnd::Lost;
+                    }
+                },
+                _ = hb.tick() => {
+                    if self.send(&mut t, &outputs::heartbeat()).await.is_err() {
+                        return SessionEnd::Lost;
+                    }
+                }
+                _ = poll.tick() => {
+                    if self.poll_streams(&mut t).await.is_err() {
+                        return SessionEnd::Lost;
+                    }
+                }
+                m = self.out_rx.recv() => match m {
+                    Some(m) => {
+                        if self.send(&mut t, &m).await.is_err() {
+                            return SessionEnd::Lost;
+                        }
+                    }
+                    None => return SessionEnd::Shutdown,
+                },
+            }
+        }
+    }
+
+    async fn poll_streams(&mut self, t: &mut AnyTransport) -> Result<(), ()> {
+        let now = self.now_us();
+        let (Some(req), Some(ap)) = (self.requester.as_mut(), self.autopilot) else {
+            return Ok(());
+        };
+        let cmd = req.poll(now);
+        let streams = req.states();
+        self.update_status(|s| s.streams = streams);
+        if let Some(cmd) = cmd {
+            tracing::debug!(
+                msg_id = cmd.msg_id,
+                interval_us = cmd.interval_us,
+                "SET_MESSAGE_INTERVAL"
+            );
+            let m = outputs::set_message_interval(ap.system_id, ap.component_id, &cmd);
+            self.send(t, &m).await?;
+        }
+        Ok(())
+    }
+
+    /// Sends one message; Err(()) when a stream transport failed (reconnect).
+    async fn send(&mut self, t: &mut AnyTransport, msg: &MavMessage) -> Result<(), ()> {
+        let Some(system_id) = self.cfg.identity.get() else {
+            inc(&self.counters.tx_dropped_no_identity);
+            return Ok(());
+        };
+        let header = MavHeader {
+            system_id: u32::from(system_id),
+            component_id: self.cfg.component_id,
+            sequence: self.sequence,
+        };
+        let raw = encode_v2(header, msg);
+        if raw.is_empty() {
+            inc(&self.counters.tx_errors);
+            return Ok(());
+        }
+        match t.send(&raw).await {
+            Ok(true) => {
+                self.sequence = self.sequence.wrapping_add(1);
+                inc(&self.counters.tx_frames);
+                add(&self.counters.tx_bytes, raw.len() as u64);
+                if self.cfg.forward_frames {
+                    self.emit(LinkEvent::Sent(FrameRecord {
+                        t_us: self.now_us(),
+                        wall_us: wall_us(),
+                        header,
+                        msg: msg.clone(),
+                        raw,
+                    }));
+                }
+                Ok(())
+            }
+            Ok(false) => {
+                inc(&self.counters.tx_dropped_no_peer);
+                Ok(())
+            }
+            Err(e) => {
+                inc(&self.counters.tx_errors);
+                if t.is_datagram() {
+                    tracing::debug!(error = %e, "UDP send failed (counted)");
+                    Ok(())
+                } else {
+                    tracing::warn!(error = %e, "link send failed");
+                    Err(())
+                }
+            }
+        }
+    }
+
+    /// Decodes everything buffered; `datagram`: this is the end of a datagram.
+    async fn drain_frames(&mut self, t: &mut AnyTransport, datagram: bool) -> Result<(), ()> {
+        let junk_before = self.framer.junk_bytes();
+        loop {
+            let d = if datagram {
+                self.framer.next_frame_final::<MavMessage>()
+            } else {
+                self.framer.next_frame::<MavMessage>()
+            };
+            let Some(d) = d else {
+                break;
+            };
+            match d {
+                Decoded::Frame(f) => {
+                    inc(&self.counters.rx_frames);
+                    self.backoff.reset();
+                    let rx_us = self.now_us();
+                    let sys = f.header.system_id.min(255) as u8;
+                    let comp = f.header.component_id;
+                    if self.cfg.forward_frames {
+                        self.emit(LinkEvent::Received(FrameRecord {
+                            t_us: rx_us,
+                            wall_us: wall_us(),
+                            header: f.header,
+                            msg: f.msg.clone(),
+                            raw: f.raw,
+                        }));
+                    }
+                    self.on_message(sys, comp, &f.msg, rx_us, t).await?;
+                }
+                Decoded::Error(e) => {
+                    let c = &self.counters;
+                    match &e {
+                        FrameError::Crc { .. } => inc(&c.rx_crc_errors),
+                        FrameError::UnknownId { .. } => inc(&c.rx_unknown_id),
+                        FrameError::Truncated { .. } => inc(&c.rx_truncated),
+                        FrameError::BadPayload { .. } => inc(&c.rx_bad_payload),
+                        FrameError::Unsupported { .. } => inc(&c.rx_unsupported),
+                    }
+                    tracing::debug!(error = ?e, "frame discarded");
+                }
+            }
+        }
+        add(
+            &self.counters.rx_junk_bytes,
+            self.framer.junk_bytes() - junk_before,
+        );
+        Ok(())
+    }
+
+    async fn on_message(
+        &mut self,
+        sys: u8,
+        comp: u8,
+        msg: &MavMessage,
+        rx_us: i64,
+        t: &mut AnyTransport,
+    ) -> Result<(), ()> {
+        let (cfg_sys, cfg_comp, request_streams, rates) = match &self.cfg.role {
+            LinkRole::Autopilot {
+                system_id,
+                component_id,
+                request_streams,
+                rates,
+                ..
+            } => (*system_id, *component_id, *request_streams, *rates),
+            LinkRole::Output => {
+                // Output links only count what they receive.
+                inc(&self.counters.rx_ignored_source);
+                return Ok(());
+            }
+        };
+        if self.autopilot.is_none() {
+            if let MavMessage::HEARTBEAT(hb) = msg {
+                let is_fc = hb.autopilot != d::MavAutopilot::MAV_AUTOPILOT_INVALID
+                    && !matches!(
+                        hb.mavtype,
+                        d::MavType::MAV_TYPE_GCS | d::MavType::MAV_TYPE_ONBOARD_CONTROLLER
+                    );
+                let matches =
+                    cfg_sys.is_none_or(|s| s == sys) && cfg_comp.is_none_or(|c| c == comp);
+                if is_fc && matches {
+                    let kind = Autopilot::from_mav_autopilot(hb.autopilot as u8);
+                    let info = AutopilotInfo {
+                        system_id: sys,
+                        component_id: comp,
+                        kind,
+                    };
+                    tracing::info!(system_id = sys, component_id = comp, %kind, "autopilot detected");
+                    self.autopilot = Some(info);
+                    if self.cfg.identity.get().is_none() {
+                        self.cfg.identity.set(sys);
+                    }
+                    if request_streams {
+                        self.requester = Some(StreamRequester::new(
+                            stream_set(kind, &rates),
+                            self.cfg.requester,
+                        ));
+                    }
+                    let our = self.cfg.identity.get();
+                    self.update_status(|s| {
+                        s.autopilot = Some(info);
+                        s.system_id = our;
+                    });
+                    self.emit(LinkEvent::AutopilotDetected(info));
+                    // Say hello at once so the autopilot knows our address (udpin peers).
+                    self.send(t, &outputs::heartbeat()).await?;
+                }
+            }
+        }
+        let ap = self.autopilot;
+        let from_autopilot = ap.is_some_and(|a| a.system_id == sys && a.component_id == comp);
+        let extra: &[SourceId] = match &self.cfg.role {
+            LinkRole::Autopilot { extra_sources, .. } => extra_sources,
+            LinkRole::Output => &[],
+        };
+        let from_extra = extra.iter().any(|s| {
+            s.component_id == comp
+                && match s.system_id {
+                    Some(x) => x == sys,
+                    None => ap.is_some_and(|a| a.system_id == sys),
+                }
+        });
+        if !from_autopilot && !from_extra {
+            inc(&self.counters.rx_ignored_source);
+            return Ok(());
+        }
+        if from_autopilot {
+            if let Some(req) = self.requester.as_mut() {
+                req.on_message(msg.message_id(), rx_us);
+                if let MavMessage::COMMAND_ACK(ack) = msg {
+                    let ours = self
+                        .cfg
+                        .identity
+                        .get()
+                        .is_some_and(|s| s == ack.target_system)
+                        && (ack.target_component == self.cfg.component_id
+                            || ack.target_component == 0);
+                    if ours {
+                        req.on_ack(ack.command as u16, ack.result as u8, rx_us);
+                    }
+                }
+            }
+        }
+        match self.decoder.decode(comp, msg, rx_us) {
+            DecodeOutcome::Event(e) => {
+                inc(&self.counters.inputs);
+                self.emit(LinkEvent::Input(e));
+            }
+            DecodeOutcome::Rejected(r) => inc(&self.counters.input_rejects[r.index()]),
+            DecodeOutcome::Superseded => inc(&self.counters.inputs_superseded),
+            DecodeOutcome::Buffered | DecodeOutcome::NotInput => {}
+        }
+        for (component_id, why) in self.decoder.take_clock_resets() {
+            inc(&self.counters.clock_resets);
+            if ap.is_some_and(|a| a.component_id == component_id) {
+                tracing::warn!(
+                    component_id,
+                    ?why,
+                    "autopilot clock reset (reboot?): re-requesting streams"
+                );
+                if let Some(req) = self.requester.as_mut() {
+                    req.restart();
+                }
+            }
+            self.emit(LinkEvent::ClockReset { component_id, why });
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::link::inputs::{Imu, RejectReason};
+    use crate::link::streams::msg_id;
+    use tokio::net::UdpSocket;
+    use tokio::time::timeout;
+
+    const T: Duration = Duration::from_secs(20);
+
+    /// A tiny MAVLink peer on a UDP socket (an autopilot or a GCS).
+    struct Peer {
+        sock: UdpSocket,
+        dec: FrameDecoder,
+        seq: u8,
+        to: Option<SocketAddr>,
+    }
+
+    impl Peer {
+        async fn new() -> Self {
+            Self {
+                sock: UdpSocket::bind("127.0.0.1:0").await.unwrap(),
+                dec: FrameDecoder::new(),
+                seq: 0,
+                to: None,
+            }
+        }
+        fn endpoint(&self) -> Endpoint {
+            format!("udpout:{}", self.sock.local_addr().unwrap())
+                .parse()
+                .unwrap()
+        }
+        fn frame(&mut self, sys: u8, comp: u8, msg: &MavMessage) -> Vec<u8> {
+            let h = MavHeader {
+                system_id: u32::from(sys),
+                component_id: comp,
+                sequence: self.seq,
+            };
+            self.seq = self.seq.wrapping_add(1);
+            encode_v2(h, msg)
+        }
+        async fn send_raw(&self, bytes: &[u8]) {
+            self.sock.send_to(bytes, self.to.unwrap()).await.unwrap();
+        }
+        async fn send(&mut self, sys: u8, comp: u8, msg: &MavMessage) {
+            let f = self.frame(sys, comp, msg);
+            self.send_raw(&f).await;
+        }
+        async fn recv(&mut self) -> (MavHeader, MavMessage) {
+            let mut buf = [0u8; 2048];
+            loop {
+                if let Some(Decoded::Frame(f)) = self.dec.next_frame::<MavMessage>() {
+                    return (f.header, f.msg);
+                }
+                let (n, from) = self.sock.recv_from(&mut buf).await.unwrap();
+                self.to.get_or_insert(from);
+                self.dec.push(&buf[..n]);
+            }
+        }
+        /// Next message for which `f` returns Some.
+        async fn recv_map<R>(
+            &mut self,
+            mut f: impl FnMut(&MavHeader, &MavMessage) -> Option<R>,
+        ) -> R {
+            loop {
+                let (h, m) = self.recv().await;
+                if let Some(r) = f(&h, &m) {
+                    return r;
+                }
+            }
+        }
+    }
+
+    fn fc_heartbeat(autopilot: d::MavAutopilot) -> MavMessage {
+        MavMessage::HEARTBEAT(d::HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: d::MavType::MAV_TYPE_HEXAROTOR,
+            autopilot,
+            base_mode: d::MavModeFlag::empty(),
+            system_status: d::MavState::MAV_STATE_STANDBY,
+            mavlink_version: 3,
+        })
+    }
+
+    fn scaled_imu(t_ms: u32, zacc_mg: i16) -> MavMessage {
+        MavMessage::SCALED_IMU(d::SCALED_IMU_DATA {
+            time_boot_ms: t_ms,
+            zacc: zacc_mg,
+            ..Default::default()
+        })
+    }
+
+    /// A link listening on `udpin:127.0.0.1:0` and a peer that knows its address.
+    async fn udpin_link(cfg: impl FnOnce(&mut LinkConfig)) -> (LinkHandle, Peer) {
+        let mut c = LinkConfig::autopilot("udpin:127.0.0.1:0".parse().unwrap());
+        cfg(&mut c);
+        let link = spawn(c);
+        let mut st = link.status_watch();
+        let addr = timeout(T, st.wait_for(|s| s.local_addr.is_some()))
+            .await
+            .unwrap()
+            .unwrap()
+            .local_addr
+            .unwrap();
+        let mut peer = Peer::new().await;
+        peer.to = Some(addr);
+        (link, peer)
+    }
+
+    async fn next_input(link: &mut LinkHandle) -> InputEvent {
+        loop {
+            match timeout(T, link.events.recv()).await.unwrap().unwrap() {
+                LinkEvent::Input(e) => return e,
+                _ => continue,
+            }
+        }
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn learns_sysid_and_sends_heartbeat_at_1hz() {
+        let (mut link, mut ap) = udpin_link(|c| {
+            if let LinkRole::Autopilot {
+                request_streams, ..
+            } = &mut c.role
+            {
+                *request_streams = false;
+            }
+        })
+        .await;
+        // A GCS output sharing the identity.
+        let mut gcs = Peer::new().await;
+        let out = spawn(LinkConfig::output(gcs.endpoint(), link.identity()));
+        tokio::time::sleep(Duration::from_millis(2500)).await;
+        // No identity yet: nothing sent, heartbeats counted as dropped.
+        assert_eq!(link.counters().tx_frames, 0);
+        assert!(link.counters().tx_dropped_no_identity >= 2);
+        assert!(out.counters().tx_dropped_no_identity >= 2);
+
+        ap.send(42, 1, &fc_heartbeat(d::MavAutopilot::MAV_AUTOPILOT_PX4))
+            .await;
+        let info = loop {
+            if let LinkEvent::AutopilotDetected(i) =
+                timeout(T, link.events.recv()).await.unwrap().unwrap()
+            {
+                break i;
+            }
+        };
+        assert_eq!(
+            info,
+            AutopilotInfo {
+                system_id: 42,
+                component_id: 1,
+                kind: Autopilot::Px4
+            }
+        );
+        assert_eq!(link.status().system_id, Some(42));
+        // HEARTBEATs from (42, 191), onboard controller, invalid autopilot, 1 s apart.
+        let mut times = Vec::new();
+        while times.len() < 6 {
+            let (h, m) = timeout(T, ap.recv()).await.unwrap();
+            if let MavMessage::HEARTBEAT(hb) = m {
+                assert_eq!((h.system_id, h.component_id), (42, 191));
+                assert_eq!(hb.mavtype, d::MavType::MAV_TYPE_ONBOARD_CONTROLLER);
+                assert_eq!(hb.autopilot, d::MavAutopilot::MAV_AUTOPILOT_INVALID);
+                times.push(Instant::now());
+            }
+        }
+        // The first is the immediate hello on detection; then the 1 Hz schedule.
+        for w in times[1..].windows(2) {
+            let dt = w[1] - w[0];
+            assert!(
+                (dt.as_secs_f64() - 1.0).abs() < 0.01,
+                "heartbeat interval {dt:?}"
+            );
+        }
+        // The GCS output follows the learned id.
+        let (h, _) = timeout(
+            T,
+            gcs.recv_map(|h, m| matches!(m, MavMessage::HEARTBEAT(_)).then_some(*h)),
+        )
+        .await
+        .map(|h| (h, ()))
+        .unwrap();
+        assert_eq!((h.system_id, h.component_id), (42, 191));
+        // Fan-out: one message to both.
+        let mut fan = OutputFanout::new();
+        fan.add(link.sender());
+        fan.add(out.sender());
+        assert_eq!(
+            fan.send(&outputs::wind(&nalgebra::Vector3::new(0.0, 2.0, 0.0))),
+            2
+        );
+        for p in [&mut ap, &mut gcs] {
+            let dir = timeout(
+                T,
+                p.recv_map(|_, m| match m {
+                    MavMessage::WIND(w) => Some(w.direction),
+                    _ => None,
+                }),
+            )
+            .await
+            .unwrap();
+            assert!((dir - 270.0).abs() < 1e-3);
+        }
+        out.shutdown().await;
+        link.shutdown().await;
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn set_message_interval_retried_until_ack() {
+        let (link, mut ap) = udpin_link(|c| {
+            if let LinkRole::Autopilot { rates, .. } = &mut c.role {
+                rates.odometry_hz = 25.0;
+            }
+        })
+        .await;
+        ap.send(
+            7,
+            1,
+            &fc_heartbeat(d::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA),
+        )
+        .await;
+        let cmd = |h: &MavHeader, m: &MavMessage| match m {
+            MavMessage::COMMAND_LONG(c) => {
+                assert_eq!((h.system_id, h.component_id), (7, 191));
+                assert_eq!((c.target_system, c.target_component), (7, 1));
+                assert_eq!(c.command, d::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL);
+                Some((c.param1, c.param2, c.confirmation, Instant::now()))
+            }
+            _ => None,
+        };
+        // ArduPilot's first stream: ATTITUDE (30) at 25 Hz = 40 000 µs; ignored twice.
+        let a = timeout(T, ap.recv_map(cmd)).await.unwrap();
+        let b = timeout(T, ap.recv_map(cmd)).await.unwrap();
+        let c = timeout(T, ap.recv_map(cmd)).await.unwrap();
+        assert_eq!((a.0, a.1, a.2), (30.0, 40_000.0, 0));
+        assert_eq!((b.0, b.2, c.0, c.2), (30.0, 1, 30.0, 2));
+        let retry = (b.3 - a.3).as_secs_f64();
+        assert!((retry - 1.5).abs() < 0.11, "retry period {retry}");
+        let ack = MavMessage::COMMAND_ACK(d::COMMAND_ACK_DATA {
+            command: d::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            result: d::MavResult::MAV_RESULT_ACCEPTED,
+            target_system: 7,
+            target_component: 191,
+            ..Default::default()
+        });
+        ap.send(7, 1, &ack).await;
+        // Next stream goes out right after the ACK: LOCAL_POSITION_NED (32), first try.
+        let n = timeout(T, ap.recv_map(cmd)).await.unwrap();
+        assert_eq!((n.0, n.1, n.2), (32.0, 40_000.0, 0));
+        assert!((n.3 - c.3).as_secs_f64() < 0.25);
+        let st = link.status();
+        assert!(
+            st.streams
+                .contains(&(msg_id::ATTITUDE, StreamState::Accepted, 0.0)),
+            "{st:?}"
+        );
+        link.shutdown().await;
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn foreign_sources_ignored_extra_source_accepted() {
+        let (mut link, mut ap) = udpin_link(|c| {
+            if let LinkRole::Autopilot {
+                extra_sources,
+                request_streams,
+                ..
+            } = &mut c.role
+            {
+                *request_streams = false;
+                extra_sources.push(SourceId {
+                    system_id: None,
+                    component_id: 158,
+                });
+            }
+        })
+        .await;
+        // A GCS heartbeat first: not a flight controller, not adopted.
+        let gcs_hb = MavMessage::HEARTBEAT(d::HEARTBEAT_DATA {
+            mavtype: d::MavType::MAV_TYPE_GCS,
+            autopilot: d::MavAutopilot::MAV_AUTOPILOT_INVALID,
+            ..Default::default()
+        });
+        ap.send(255, 190, &gcs_hb).await;
+        ap.send(42, 1, &fc_heartbeat(d::MavAutopilot::MAV_AUTOPILOT_PX4))
+            .await;
+        ap.send(43, 1, &scaled_imu(10, 111)).await; // other system
+        ap.send(42, 2, &scaled_imu(20, 222)).await; // other component
+        ap.send(42, 1, &scaled_imu(30, -1000)).await; // the autopilot
+        let whisker = MavMessage::WHISKER_RAW(d::WHISKER_RAW_DATA {
+            time_usec: 5_000,
+            bz: 1234.0,
+            sensor_id: 1,
+            status: d::WhiskerStatus::WHISKER_STATUS_OK,
+            ..Default::default()
+        });
+        ap.send(42, 158, &whisker).await; // the configured bridge component
+        ap.send(43, 158, &whisker).await; // same component, other system
+        let InputEvent::Imu(Imu {
+            accel_b,
+            remote_time_us,
+            ..
+        }) = next_input(&mut link).await
+        else {
+            panic!("expected the autopilot's IMU first")
+        };
+        assert_eq!(remote_time_us, 30_000);
+        assert!((accel_b.z + 9.80665).abs() < 1e-9);
+        let InputEvent::Whisker(w) = next_input(&mut link).await else {
+            panic!("expected the bridge's whisker reading")
+        };
+        assert_eq!(
+            (w.sensor_id, w.component_id, w.b_chip_ut.z),
+            (1, 158, 1234.0)
+        );
+        // Nothing else gets through.
+        ap.send(42, 1, &scaled_imu(40, 0)).await;
+        let InputEvent::Imu(i) = next_input(&mut link).await else {
+            panic!()
+        };
+        assert_eq!(i.remote_time_us, 40_000);
+        let c = link.counters();
+        assert_eq!(c.inputs, 3);
+        assert_eq!(c.rx_ignored_source, 4); // GCS heartbeat, (43,1), (42,2), (43,158)
+        assert_eq!(c.rx_frames, 8);
+        link.shutdown().await;
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn corrupt_and_truncated_frames_counted_and_skipped() {
+        let (mut link, mut ap) = udpin_link(|c| {
+            if let LinkRole::Autopilot {
+                request_streams, ..
+            } = &mut c.role
+            {
+                *request_streams = false;
+            }
+        })
+        .await;
+        ap.send(1, 1, &fc_heartbeat(d::MavAutopilot::MAV_AUTOPILOT_PX4))
+            .await;
+        // One datagram: a corrupt IMU frame followed by a good one.
+        let mut bad = ap.frame(1, 1, &scaled_imu(100, 500));
+        bad[14] ^= 0xFF;
+        let good = ap.frame(1, 1, &scaled_imu(110, -1000));
+        ap.send_raw(&[bad, good].concat()).await;
+        // A datagram cut short, then a good frame in the next one.
+        let cut = ap.frame(1, 1, &scaled_imu(120, 0));
+        ap.send_raw(&cut[..cut.len() - 5]).await;
+        // An unknown message id between good frames.
+        ap.send_raw(&[0xFD, 1, 0, 0, 0, 1, 1, 0x11, 0x22, 0x33, 0x00, 0xAB, 0xCD])
+            .await;
+        ap.send(1, 1, &scaled_imu(130, 1000)).await;
+        let mut got = Vec::new();
+        while got.len() < 2 {
+            if let InputEvent::Imu(i) = next_input(&mut link).await {
+                got.push((i.remote_time_us, i.accel_b.z));
+            }
+        }
+        assert_eq!(got[0].0, 110_000);
+        assert!((got[0].1 + 9.80665).abs() < 1e-9);
+        assert_eq!(got[1].0, 130_000);
+        let c = link.counters();
+        assert_eq!(c.rx_crc_errors, 1);
+        assert_eq!(c.rx_truncated, 1);
+        assert_eq!(c.rx_unknown_id, 1);
+        assert_eq!(c.reconnects, 0); // UDP never reconnects
+        assert!(link.status().connected);
+        link.shutdown().await;
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn invalid_inputs_rejected_and_counted() {
+        let (mut link, mut ap) = udpin_link(|c| {
+            if let LinkRole::Autopilot {
+                request_streams, ..
+            } = &mut c.role
+            {
+                *request_streams = false;
+            }
+        })
+        .await;
+        ap.send(1, 1, &fc_heartbeat(d::MavAutopilot::MAV_AUTOPILOT_PX4))
+            .await;
+        let odo = MavMessage::ODOMETRY(d::ODOMETRY_DATA {
+            time_usec: 1_000,
+            q: [0.0; 4],
+            frame_id: d::MavFrame::MAV_FRAME_LOCAL_NED,
+            child_frame_id: d::MavFrame::MAV_FRAME_BODY_FRD,
+            ..Default::default()
+        });
+        ap.send(1, 1, &odo).await;
+        ap.send(1, 1, &scaled_imu(5, 0)).await;
+        next_input(&mut link).await;
+        let c = link.counters();
+        assert_eq!(c.rejects(RejectReason::BadQuaternion), 1);
+        assert_eq!(c.inputs, 1);
+        link.shutdown().await;
+    }
+
+    #[tokio::test]
+    async fn tcp_peer_drop_reconnects_with_backoff() {
+        use tokio::io::AsyncWriteExt;
+        let listener = TcpListener::bind("127.0.0.1:0").await.unwrap();
+        let addr = listener.local_addr().unwrap();
+        let mut cfg = LinkConfig::autopilot(format!("tcpout:{addr}").parse().unwrap());
+        cfg.backoff_initial = Duration::from_millis(200);
+        cfg.backoff_max = Duration::from_secs(2);
+        let mut link = spawn(cfg);
+        let mut peer = Peer::new().await; // only for framing helpers
+                                          // Session 1: a heartbeat (valid frame resets the back-off), then drop.
+        let (mut s, _) = timeout(T, listener.accept()).await.unwrap().unwrap();
+        let hb = peer.frame(3, 1, &fc_heartbeat(d::MavAutopilot::MAV_AUTOPILOT_PX4));
+        s.write_all(&hb).await.unwrap();
+        loop {
+            if let LinkEvent::AutopilotDetected(_) =
+                timeout(T, link.events.recv()).await.unwrap().unwrap()
+            {
+                break;
+            }
+        }
+        drop(s);
+        let t_drop1 = std::time::Instant::now();
+        // Session 2: accepted after ≥ 200 ms; dropped at once without a frame.
+        let (s, _) = timeout(T, listener.accept()).await.unwrap().unwrap();
+        let gap1 = t_drop1.elapsed();
+        drop(s);
+        let t_drop2 = std::time::Instant::now();
+        // Session 3: the back-off doubled (no valid frame in session 2): ≥ 400 ms.
+        let (mut s, _) = timeout(T, listener.accept()).await.unwrap().unwrap();
+        let gap2 = t_drop2.elapsed();
+        assert!(gap1 >= Duration::from_millis(200), "{gap1:?}");
+        assert!(gap2 >= Duration::from_millis(400), "{gap2:?}");
+        assert!(gap2 > gap1);
+        // The link works again: an IMU message gets through.
+        let imu = peer.frame(3, 1, &scaled_imu(50, -1000));
+        s.write_all(&imu).await.unwrap();
+        let InputEvent::Imu(i) = next_input(&mut link).await else {
+            panic!()
+        };
+        assert_eq!(i.remote_time_us, 50_000);
+        let c = link.counters();
+        assert_eq!(c.reconnects, 2);
+        assert!(link.status().connected);
+        link.shutdown().await;
+    }
+
+    #[tokio::test]
+    async fn tcpin_accepts_a_peer() {
+        use tokio::io::AsyncWriteExt;
+        let link = spawn(LinkConfig::autopilot("tcpin:127.0.0.1:0".parse().unwrap()));
+        let mut st = link.status_watch();
+        let addr = timeout(T, st.wait_for(|s| s.local_addr.is_some()))
+            .await
+            .unwrap()
+            .unwrap()
+            .local_addr
+            .unwrap();
+        let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+        let mut peer = Peer::new().await;
+        s.write_all(&peer.frame(9, 1, &fc_heartbeat(d::MavAutopilot::MAV_AUTOPILOT_PX4)))
+            .await
+            .unwrap();
+        let st = timeout(T, st.wait_for(|s| s.autopilot.is_some()))
+            .await
+            .unwrap()
+            .unwrap()
+            .clone();
+        assert_eq!(st.system_id, Some(9));
+        link.shutdown().await;
+    }
+}
