@@ -1255,3 +1255,100 @@ mod tests {
         link.shutdown().await;
     }
 }
+
+#[cfg(all(test, target_os = "linux"))]
+mod serial_tests {
+    use super::*;
+    use std::io::{Read, Write};
+    use std::os::fd::FromRawFd;
+    use tokio::time::timeout;
+
+    /// A pseudo-terminal pair: the link opens the slave by path as a serial port, the
+    /// test plays the autopilot on the master.
+    fn openpty() -> (std::fs::File, std::fs::File, String) {
+        let mut master: libc::c_int = -1;
+        let mut slave: libc::c_int = -1;
+        let mut name = [0 as libc::c_char; 128];
+        // SAFETY: openpty writes two fds and a NUL-terminated name into the buffers given.
+        let rc = unsafe {
+            libc::openpty(
+                &mut master,
+                &mut slave,
+                name.as_mut_ptr(),
+                std::ptr::null(),
+                std::ptr::null(),
+            )
+        };
+        assert_eq!(rc, 0, "openpty failed");
+        // SAFETY: the name buffer is NUL-terminated by openpty.
+        let path = unsafe { std::ffi::CStr::from_ptr(name.as_ptr()) }
+            .to_string_lossy()
+            .into_owned();
+        // SAFETY: both fds were just returned by openpty and are owned here.
+        unsafe {
+            (
+                std::fs::File::from_raw_fd(master),
+                std::fs::File::from_raw_fd(slave),
+                path,
+            )
+        }
+    }
+
+    #[tokio::test]
+    async fn serial_link_over_a_pty() {
+        let (mut master, _slave, path) = openpty();
+        let ep: Endpoint = format!("serial:{path}:921600").parse().unwrap();
+        let link = spawn(LinkConfig::autopilot(ep));
+        let hb = MavMessage::HEARTBEAT(d::HEARTBEAT_DATA {
+            mavtype: d::MavType::MAV_TYPE_QUADROTOR,
+            autopilot: d::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+            ..Default::default()
+        });
+        let frame = encode_v2(
+            MavHeader {
+                system_id: 5,
+                component_id: 1,
+                sequence: 0,
+            },
+            &hb,
+        );
+        let mut st = link.status_watch();
+        timeout(Duration::from_secs(10), st.wait_for(|s| s.connected))
+            .await
+            .unwrap()
+            .unwrap();
+        master.write_all(&frame).unwrap();
+        let st = timeout(
+            Duration::from_secs(10),
+            st.wait_for(|s| s.autopilot.is_some()),
+        )
+        .await
+        .unwrap()
+        .unwrap()
+        .clone();
+        assert_eq!(st.autopilot.unwrap().kind, Autopilot::ArduPilot);
+        assert_eq!(st.system_id, Some(5));
+        // The link answers on the line: its HEARTBEAT from (5, 191) comes out of the master.
+        let mut dec = FrameDecoder::new();
+        let got = tokio::task::spawn_blocking(move || {
+            let mut buf = [0u8; 512];
+            loop {
+                let n = master.read(&mut buf).unwrap();
+                dec.push(&buf[..n]);
+                while let Some(d) = dec.next_frame::<MavMessage>() {
+                    if let Decoded::Frame(f) = d {
+                        if matches!(f.msg, MavMessage::HEARTBEAT(_)) {
+                            return f.header;
+                        }
+                    }
+                }
+            }
+        });
+        let h = timeout(Duration::from_secs(10), got)
+            .await
+            .unwrap()
+            .unwrap();
+        assert_eq!((h.system_id, h.component_id), (5, 191));
+        link.shutdown().await;
+    }
+}
