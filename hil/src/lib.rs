@@ -5,6 +5,7 @@
 #![warn(missing_docs)]
 
 pub mod aero;
+pub mod autopilot;
 pub mod controller;
 pub mod i2c;
 pub mod imu;

@@ -2,6 +2,7 @@
 //!
 //! ```text
 //! hil fly SCENARIO [--seed N]
+//! hil live SCENARIO [--autopilot ENDPOINT] [--profile px4|ardupilot] [--bridge] ...
 //! ```
 //!
 //! Fast mode: the world is stepped as fast as the CPU allows and a per-phase summary of the
@@ -12,7 +13,7 @@ use hil::scenario::Scenario;
 use hil::sim::{Sim, StepOutput};
 use hil::trajectory::Phase;
 
-const USAGE: &str = "usage: hil fly SCENARIO [--seed N]";
+const USAGE: &str = "usage: hil fly SCENARIO [--seed N]\n       hil live SCENARIO [--autopilot ENDPOINT] [--profile px4|ardupilot] [--bridge] [--seed N] [--truth] [--sr HZ] [--speed X] [--odometry-ned]";
 
 /// Parsed command line of `hil fly`.
 #[derive(Debug, PartialEq)]
@@ -160,6 +161,9 @@ fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     match args.first().map(String::as_str) {
         Some("fly") => fly(&parse_fly(&args[1..])?),
+        Some("live") => Ok(hil::autopilot::live::run_live(
+            &hil::autopilot::live::parse_live(&args[1..])?,
+        )?),
         _ => bail!("{USAGE}"),
     }
 }

@@ -1,0 +1,541 @@
+//! [`AutopilotCore`]: the mock autopilot without any I/O. It is fed the world's samples
+//! ([`AutopilotCore::observe`]), asked for the messages due at a time
+//! ([`AutopilotCore::poll`]) and handed every received message
+//! ([`AutopilotCore::handle`]); it answers commands and time-sync requests. Tests can
+//! drive it on the simulation clock directly; [`super::MockAutopilot`] runs it on
+//! sockets in real time.
+//!
+//! # Clock
+//! `time_boot_ms` / `time_usec` count from the autopilot's own boot: `boot_offset_s`
+//! before the simulation started (default 0), or the end of the last simulated reboot.
+//! During a reboot ([`AutopilotCore::reboot`], or MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
+//! with param1 = 1) the autopilot is silent and deaf; it comes back with its clock
+//! restarted at 0 and every stream at its default rate (requested rates are lost, as on
+//! a real reboot).
+//!
+//! # Commands
+//! - MAV_CMD_SET_MESSAGE_INTERVAL (COMMAND_LONG or COMMAND_INT): param1 message id,
+//!   param2 interval µs (−1 off, 0 default). ACCEPTED, or DENIED for a message the
+//!   profile cannot send (also for a malformed interval).
+//! - MAV_CMD_REQUEST_MESSAGE: param1 message id; ACCEPTED and the message sent once,
+//!   DENIED if the profile cannot send it (or has no data yet).
+//! - MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN with param1 = 1: ACCEPTED, then a reboot.
+//! - Any other command: UNSUPPORTED.
+//! - REQUEST_DATA_STREAM (ArduPilot only): sets a stream group's rate.
+//!
+//! Commands addressed to another system or component are ignored, as are messages from
+//! the autopilot's own system and component (its own echo).
+//!
+//! # TIMESYNC
+//! A request (`tc1 = 0`) is answered at once with `tc1` = the autopilot's time since
+//! boot in ns and `ts1` copied from the request, addressed to the requester (PX4's
+//! time-sync v2 behaviour; ArduPilot answers the same way). The PX4 profile's TIMESYNC
+//! stream sends the autopilot's own requests (`tc1 = 0`, `ts1` = its time in ns).
+
+use std::collections::HashMap;
+
+use whiskerd::dialect::*;
+
+use super::messages::{self, OdometrySigmas, OdometryVelocityFrame};
+use super::profile::{ardupilot_stream_group, ids, Profile, ProfileKind};
+use super::streams::StreamTable;
+use crate::imu::ImuSample;
+use crate::odometry::OdometrySample;
+use crate::sim::{MotorOutputs, StepOutput, Truth};
+use mavlink::{MavHeader, Message};
+
+/// MAV_COMP_ID_AUTOPILOT1.
+pub const AUTOPILOT_COMPONENT_ID: u8 = 1;
+
+/// Settings of the mock beyond its profile.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AutopilotOptions {
+    /// System id (default 1).
+    pub system_id: u8,
+    /// Component id (default 1, MAV_COMP_ID_AUTOPILOT1).
+    pub component_id: u8,
+    /// Send the simulator's truth message (WHISKER_SIM_TRUTH) at this rate [Hz]. `None`
+    /// (the default): never, and requests for it are DENIED.
+    pub truth_rate_hz: Option<f64>,
+    /// ODOMETRY's velocity frame (PX4 profile).
+    pub odometry_velocity_frame: OdometryVelocityFrame,
+    /// The autopilot booted this long before the simulation started [s].
+    pub boot_offset_s: f64,
+    /// How long a simulated reboot keeps the autopilot silent [s].
+    pub reboot_downtime_s: f64,
+    /// Covariances reported in ODOMETRY (the odometry noise of the scenario).
+    pub odometry_sigmas: OdometrySigmas,
+}
+
+impl Default for AutopilotOptions {
+    fn default() -> Self {
+        AutopilotOptions {
+            system_id: 1,
+            component_id: AUTOPILOT_COMPONENT_ID,
+            truth_rate_hz: None,
+            odometry_velocity_frame: OdometryVelocityFrame::default(),
+            boot_offset_s: 0.0,
+            reboot_downtime_s: 1.0,
+            odometry_sigmas: OdometrySigmas {
+                position: 0.003,
+                attitude: 0.003,
+                velocity: 0.01,
+            },
+        }
+    }
+}
+
+/// Counters of what the core did.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct CoreCounters {
+    /// Messages produced, by id.
+    pub sent: HashMap<u32, u64>,
+    /// Commands answered, by result (MavResult as u32).
+    pub acks: HashMap<u32, u64>,
+    /// TIMESYNC requests answered.
+    pub timesync_replies: u64,
+    /// Reboots.
+    pub reboots: u64,
+    /// Messages ignored while rebooting.
+    pub ignored_while_down: u64,
+}
+
+/// The mock autopilot's state machine.
+#[derive(Debug, Clone)]
+pub struct AutopilotCore {
+    profile: Profile,
+    opts: AutopilotOptions,
+    streams: StreamTable,
+    boot_t: f64,
+    down_until: Option<f64>,
+    imu: Option<ImuSample>,
+    imu_seq: u64,
+    odo: Option<OdometrySample>,
+    odo_seq: u64,
+    motors: Option<MotorOutputs>,
+    truth: Option<Truth>,
+    /// Data-driven streams (PX4 ODOMETRY, HIGHRES_IMU) send only new samples.
+    last_sent_seq: HashMap<u32, u64>,
+    counters: CoreCounters,
+    due: Vec<u32>,
+}
+
+fn result_of(ok: bool) -> MavResult {
+    if ok {
+        MavResult::MAV_RESULT_ACCEPTED
+    } else {
+        MavResult::MAV_RESULT_DENIED
+    }
+}
+
+impl AutopilotCore {
+    /// A core booted at simulation time 0 (minus `boot_offset_s`).
+    pub fn new(mut profile: Profile, opts: AutopilotOptions) -> Self {
+        if let Some(hz) = opts.truth_rate_hz {
+            profile = profile.with_truth(hz);
+        }
+        let streams = StreamTable::new(&profile, 0.0);
+        AutopilotCore {
+            boot_t: -opts.boot_offset_s,
+            profile,
+            opts,
+            streams,
+            down_until: None,
+            imu: None,
+            imu_seq: 0,
+            odo: None,
+            odo_seq: 0,
+            motors: None,
+            truth: None,
+            last_sent_seq: HashMap::new(),
+            counters: CoreCounters::default(),
+            due: Vec::new(),
+        }
+    }
+
+    /// The profile (with the truth stream if enabled).
+    pub fn profile(&self) -> &Profile {
+        &self.profile
+    }
+
+    /// The options.
+    pub fn options(&self) -> &AutopilotOptions {
+        &self.opts
+    }
+
+    /// Counters.
+    pub fn counters(&self) -> &CoreCounters {
+        &self.counters
+    }
+
+    /// The stream table (current intervals).
+    pub fn streams(&self) -> &StreamTable {
+        &self.streams
+    }
+
+    /// Simulation time of the current boot [s].
+    pub fn boot_time(&self) -> f64 {
+        self.boot_t
+    }
+
+    /// Whether the autopilot is down (rebooting) at `t`.
+    pub fn is_down(&self, t: f64) -> bool {
+        self.down_until.is_some_and(|u| t < u)
+    }
+
+    /// Time since boot at simulation time `t` [µs].
+    pub fn time_boot_us(&self, t: f64) -> u64 {
+        messages::boot_us(t, self.boot_t)
+    }
+
+    /// Takes in one step of the world.
+    pub fn observe(&mut self, out: &StepOutput) {
+        if let Some(i) = out.imu {
+            self.imu = Some(i);
+            self.imu_seq += 1;
+        }
+        if let Some(o) = out.odometry {
+            self.odo = Some(o);
+            self.odo_seq += 1;
+        }
+        self.motors = Some(out.motors);
+        self.truth = Some(out.truth);
+    }
+
+    /// Starts a reboot at `t`: silent for `reboot_downtime_s`, then the clock restarts.
+    pub fn reboot(&mut self, t: f64) {
+        let up = t + self.opts.reboot_downtime_s;
+        self.down_until = Some(up);
+        self.boot_t = up;
+        self.streams.reset(up);
+        self.last_sent_seq.clear();
+        self.counters.reboots += 1;
+        tracing::info!(t, up, "mock autopilot rebooting");
+    }
+
+    fn check_up(&mut self, t: f64) -> bool {
+        match self.down_until {
+            Some(u) if t < u => false,
+            Some(_) => {
+                self.down_until = None;
+                true
+            }
+            None => true,
+        }
+    }
+
+    /// Appends the stream messages due at `t` (component, message).
+    pub fn poll(&mut self, t: f64, out: &mut Vec<(u8, MavMessage)>) {
+        if !self.check_up(t) {
+            return;
+        }
+        let mut due = std::mem::take(&mut self.due);
+        due.clear();
+        self.streams.take_due(t, &mut due);
+        for &id in &due {
+            if let Some(m) = self.build(id, t, true) {
+                *self.counters.sent.entry(id).or_default() += 1;
+                out.push((self.opts.component_id, m));
+            }
+        }
+        self.due = due;
+    }
+
+    /// Builds message `id` from the latest data; `stream`: a periodic send (data-driven
+    /// PX4 streams skip when nothing new arrived).
+    fn build(&mut self, id: u32, t: f64, stream: bool) -> Option<MavMessage> {
+        let px4 = self.profile.kind == ProfileKind::Px4;
+        let boot = self.boot_t;
+        let ms = (self.time_boot_us(t) / 1000) as u32;
+        let us = self.time_boot_us(t);
+        let fresh = |seq: u64, last: &mut HashMap<u32, u64>| -> bool {
+            if !stream || !px4 {
+                return true;
+            }
+            let prev = last.get(&id).copied().unwrap_or(0);
+            if seq > prev {
+                last.insert(id, seq);
+                true
+            } else {
+                false
+            }
+        };
+        match id {
+            ids::HEARTBEAT => {
+                let (armed, in_air) = self
+                    .truth
+                    .map(|tr| (tr.phase.armed(), !tr.on_ground))
+                    .unwrap_or((false, false));
+                Some(messages::heartbeat(px4, armed, in_air))
+            }
+            ids::TIMESYNC => Some(messages::timesync(0, (us * 1000) as i64, 0, 0)),
+            ids::ATTITUDE_QUATERNION => self.odo.map(|o| messages::attitude_quaternion(&o, boot)),
+            ids::ATTITUDE => self.odo.map(|o| {
+                let ms = if px4 {
+                    (messages::boot_us(o.t, boot) / 1000) as u32
+                } else {
+                    ms
+                };
+                messages::attitude(&o, ms)
+            }),
+            ids::LOCAL_POSITION_NED => self.odo.map(|o| {
+                let ms = if px4 {
+                    (messages::boot_us(o.t, boot) / 1000) as u32
+                } else {
+                    ms
+                };
+                messages::local_position_ned(&o, ms)
+            }),
+            ids::ODOMETRY => {
+                let o = self.odo?;
+                if !fresh(self.odo_seq, &mut self.last_sent_seq) {
+                    return None;
+                }
+                Some(messages::odometry(
+                    &o,
+                    boot,
+                    self.opts.odometry_velocity_frame,
+                    &self.opts.odometry_sigmas,
+                ))
+            }
+            ids::HIGHRES_IMU => {
+                let i = self.imu?;
+                let q = self.odo.map(|o| o.state.q_bw)?;
+                let alt = -self.odo.map(|o| o.state.p_w.z)?;
+                if !fresh(self.imu_seq, &mut self.last_sent_seq) {
+                    return None;
+                }
+                Some(messages::highres_imu(&i, &q, alt, boot))
+            }
+            ids::SCALED_IMU => {
+                let i = self.imu?;
+                let q = self.odo.map(|o| o.state.q_bw)?;
+                Some(messages::scaled_imu(&i, &q, ms))
+            }
+            ids::RAW_IMU => {
+                let i = self.imu?;
+                let q = self.odo.map(|o| o.state.q_bw)?;
+                Some(messages::raw_imu(&i, &q, us))
+            }
+            ids::SERVO_OUTPUT_RAW => self.motors.map(|m| messages::servo_output_raw(&m, us)),
+            ids::ACTUATOR_OUTPUT_STATUS => self
+                .motors
+                .map(|m| messages::actuator_output_status(&m, us)),
+            WHISKER_SIM_TRUTH_ID => self
+                .truth
+                .map(|tr| messages::sim_truth(&tr, messages::boot_us(tr.t, boot))),
+            _ => None,
+        }
+    }
+
+    fn addressed_to_us(&self, target_system: u8, target_component: u8) -> bool {
+        (target_system == 0 || target_system == self.opts.system_id)
+            && (target_component == 0 || target_component == self.opts.component_id)
+    }
+
+    fn command(
+        &mut self,
+        t: f64,
+        header: &MavHeader,
+        command: MavCmd,
+        params: [f32; 2],
+        out: &mut Vec<(u8, MavMessage)>,
+    ) {
+        let mut after: Option<MavMessage> = None;
+        let mut reboot = false;
+        let result = match command {
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
+                let id = params[0];
+                let ok = id.is_finite()
+                    && id >= 0.0
+                    && id.fract() == 0.0
+                    && self
+                        .streams
+                        .set_interval_us(id as u32, f64::from(params[1]), t)
+                        .is_ok();
+                if !ok {
+                    tracing::debug!(id, interval_us = params[1], "SET_MESSAGE_INTERVAL denied");
+                }
+                result_of(ok)
+            }
+            MavCmd::MAV_CMD_REQUEST_MESSAGE => {
+                let id = params[0];
+                let ok = id.is_finite() && id >= 0.0 && self.profile.stream(id as u32).is_some();
+                after = if ok {
+                    self.build(id as u32, t, false)
+                } else {
+                    None
+                };
+                result_of(after.is_some())
+            }
+            MavCmd::MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN if params[0] == 1.0 => {
+                reboot = true;
+                MavResult::MAV_RESULT_ACCEPTED
+            }
+            _ => MavResult::MAV_RESULT_UNSUPPORTED,
+        };
+        *self.counters.acks.entry(result as u32).or_default() += 1;
+        out.push((
+            self.opts.component_id,
+            messages::command_ack(command, result, header.system_id as u8, header.component_id),
+        ));
+        if let Some(m) = after {
+            *self.counters.sent.entry(m.message_id()).or_default() += 1;
+            out.push((self.opts.component_id, m));
+        }
+        if reboot {
+            self.reboot(t);
+        }
+    }
+
+    /// Handles one received message at `t`, appending any replies.
+    // REQUEST_DATA_STREAM is deprecated in MAVLink but ArduPilot still honours it.
+    #[allow(deprecated)]
+    pub fn handle(
+        &mut self,
+        t: f64,
+        header: &MavHeader,
+        msg: &MavMessage,
+        out: &mut Vec<(u8, MavMessage)>,
+    ) {
+        if !self.check_up(t) {
+            self.counters.ignored_while_down += 1;
+            return;
+        }
+        if header.system_id == u32::from(self.opts.system_id)
+            && header.component_id == self.opts.component_id
+        {
+            return;
+        }
+        match msg {
+            MavMessage::COMMAND_LONG(c)
+                if self.addressed_to_us(c.target_system, c.target_component) =>
+            {
+                self.command(t, header, c.command, [c.param1, c.param2], out)
+            }
+            MavMessage::COMMAND_INT(c)
+                if self.addressed_to_us(c.target_system, c.target_component) =>
+            {
+                self.command(t, header, c.command, [c.param1, c.param2], out)
+            }
+            MavMessage::TIMESYNC(ts) if ts.tc1 == 0 => {
+                self.counters.timesync_replies += 1;
+                let now_ns = (self.time_boot_us(t) * 1000) as i64;
+                out.push((
+                    self.opts.component_id,
+                    messages::timesync(now_ns, ts.ts1, header.system_id as u8, header.component_id),
+                ));
+            }
+            MavMessage::REQUEST_DATA_STREAM(r)
+                if self.profile.kind == ProfileKind::ArduPilot
+                    && self.addressed_to_us(r.target_system, r.target_component) =>
+            {
+                let hz = if r.start_stop == 0 {
+                    0.0
+                } else {
+                    f64::from(r.req_message_rate)
+                };
+                for &id in ardupilot_stream_group(r.req_stream_id as u32 as u8) {
+                    // Every id of the groups is an ArduPilot stream.
+                    let _ = self.streams.set_rate_hz(id, hz, t);
+                }
+            }
+            _ => {}
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn hdr() -> MavHeader {
+        MavHeader {
+            system_id: 1,
+            component_id: 191,
+            sequence: 0,
+        }
+    }
+
+    fn set_interval(id: f32, us: f32) -> MavMessage {
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: id,
+            param2: us,
+            command: MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+            target_system: 1,
+            target_component: 1,
+            ..Default::default()
+        })
+    }
+
+    #[test]
+    fn commands_are_acked_to_the_sender() {
+        let mut c = AutopilotCore::new(Profile::px4(), AutopilotOptions::default());
+        let mut out = Vec::new();
+        c.handle(0.5, &hdr(), &set_interval(331.0, 5000.0), &mut out);
+        c.handle(0.5, &hdr(), &set_interval(27.0, 5000.0), &mut out);
+        let acks: Vec<_> = out
+            .iter()
+            .map(|(_, m)| match m {
+                MavMessage::COMMAND_ACK(a) => {
+                    (a.command, a.result, a.target_system, a.target_component)
+                }
+                _ => panic!("{m:?}"),
+            })
+            .collect();
+        assert_eq!(
+            acks,
+            vec![
+                (
+                    MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                    MavResult::MAV_RESULT_ACCEPTED,
+                    1,
+                    191
+                ),
+                (
+                    MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+                    MavResult::MAV_RESULT_DENIED,
+                    1,
+                    191
+                ),
+            ]
+        );
+        assert_eq!(c.streams().interval(331), Some(Some(0.005)));
+        // Addressed to another component: ignored.
+        out.clear();
+        let MavMessage::COMMAND_LONG(mut cl) = set_interval(331.0, -1.0) else {
+            unreachable!()
+        };
+        cl.target_component = 100;
+        c.handle(0.6, &hdr(), &MavMessage::COMMAND_LONG(cl), &mut out);
+        assert!(out.is_empty());
+    }
+
+    #[test]
+    fn timesync_reply_and_reboot_clock() {
+        let mut c = AutopilotCore::new(Profile::ardupilot(), AutopilotOptions::default());
+        let mut out = Vec::new();
+        let req = MavMessage::TIMESYNC(TIMESYNC_DATA {
+            tc1: 0,
+            ts1: 123_456_789,
+            target_system: 0,
+            target_component: 0,
+        });
+        c.handle(2.5, &hdr(), &req, &mut out);
+        let MavMessage::TIMESYNC(r) = &out[0].1 else {
+            panic!()
+        };
+        assert_eq!(
+            (r.tc1, r.ts1, r.target_system, r.target_component),
+            (2_500_000_000, 123_456_789, 1, 191)
+        );
+        c.reboot(3.0);
+        out.clear();
+        c.poll(3.5, &mut out);
+        c.handle(3.5, &hdr(), &req, &mut out);
+        assert!(out.is_empty(), "silent while down");
+        c.poll(4.25, &mut out);
+        assert!(matches!(out[0].1, MavMessage::HEARTBEAT(_)));
+        assert_eq!(c.time_boot_us(4.25), 250_000);
+    }
+}
