@@ -1,5 +1,5 @@
-//! Generates the project's MAVLink dialect (`mavlink/whisker.xml` and everything it includes)
-//! into `OUT_DIR` with `mavlink-bindgen`; `src/dialect.rs` includes the result.
+//! Generates the project's MAVLink dialect (`whisker.xml` in this directory and everything it
+//! includes) into `OUT_DIR` with `mavlink-bindgen`; `src/lib.rs` includes the result.
 
 use std::env;
 use std::fs;
@@ -8,12 +8,11 @@ use std::path::{Path, PathBuf};
 fn main() {
     let manifest_dir =
         PathBuf::from(env::var_os("CARGO_MANIFEST_DIR").expect("CARGO_MANIFEST_DIR"));
-    let xml_dir = manifest_dir.join("mavlink");
+    let xml_dir = manifest_dir;
     let out_dir = PathBuf::from(env::var_os("OUT_DIR").expect("OUT_DIR"));
 
     println!("cargo:rerun-if-changed=build.rs");
-    println!("cargo:rerun-if-changed={}", xml_dir.display());
-    for entry in fs::read_dir(&xml_dir).expect("read mavlink/ directory") {
+    for entry in fs::read_dir(&xml_dir).expect("read the XML directory") {
         let path = entry.expect("mavlink/ entry").path();
         if path.extension().is_some_and(|e| e == "xml") {
             println!("cargo:rerun-if-changed={}", path.display());
