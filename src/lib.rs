@@ -8,6 +8,7 @@
 pub mod config;
 pub mod daemon;
 pub mod dialect;
+pub mod record;
 pub mod estimator;
 pub mod link;
 pub mod lstm;

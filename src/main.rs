@@ -40,3 +40,24 @@ fn flag(args: &[String], name: &str) -> anyhow::Result<std::path::PathBuf> {
         .map(std::path::PathBuf::from)
         .with_context(|| format!("missing {name} FILE"))
 }
+
+/// `whiskerd export FILE.tlog --csv DIR`: one CSV per message type.
+fn export_cmd(args: &[String]) -> anyhow::Result<()> {
+    const USAGE: &str = "usage: whiskerd export FILE.tlog --csv DIR";
+    let (input, dir) = match args {
+        [input, flag, dir] if flag == "--csv" => (input, dir),
+        [flag, dir, input] if flag == "--csv" => (input, dir),
+        _ => anyhow::bail!(USAGE),
+    };
+    let s = whiskerd::record::export::run(std::path::Path::new(input), std::path::Path::new(dir))
+        .with_context(|| format!("exporting {input}"))?;
+    for (name, rows) in &s.rows {
+        println!("{dir}/{name}.csv: {rows} rows");
+    }
+    let r = &s.read_stats;
+    println!(
+        "{input}: {} records; skipped: {} bad CRC, {} unknown id, {} undecodable, {} garbage bytes, {} truncated tail bytes; {} not exportable",
+        r.records, r.bad_crc, r.unknown_id, r.undecodable, r.garbage_bytes, r.truncated_tail_bytes, s.skipped
+    );
+    Ok(())
+}
