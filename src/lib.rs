@@ -8,11 +8,11 @@
 pub mod config;
 pub mod daemon;
 pub mod dialect;
-pub mod record;
 pub mod estimator;
 pub mod link;
 pub mod lstm;
 pub mod model;
 pub mod pipeline;
+pub mod record;
 pub mod sensor;
 pub mod sysid;

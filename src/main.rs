@@ -26,6 +26,7 @@ fn main() -> anyhow::Result<()> {
             whiskerd::sensor::cli::calibrate(&flag(&args, "--config")?, out)?;
             Ok(())
         }
+        Some("export") => export_cmd(&args[2..]),
         _ => anyhow::bail!(
             "usage: whiskerd check-config FILE | sensors --config FILE | calibrate --config FILE [--out FILE]"
         ),

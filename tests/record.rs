@@ -5,13 +5,11 @@ use std::time::Duration;
 
 use mavlink::{MAVLinkV1MessageRaw, MAVLinkV2MessageRaw, MavHeader, MavlinkVersion, Message};
 use whiskerd::dialect::{
-    AirflowHealth, AirflowSource, MavMessage, MavAutopilot, MavModeFlag, MavState, MavType,
+    AirflowHealth, AirflowSource, MavAutopilot, MavMessage, MavModeFlag, MavState, MavType,
     WhiskerStatus, AIRFLOW_ESTIMATE_DATA, HEARTBEAT_DATA, STATUSTEXT_DATA, WHISKER_RAW_DATA,
     WIND_COV_DATA,
 };
-use whiskerd::record::{
-    export, segment_path, RecordError, TlogReader, TlogWriter, WriterOptions,
-};
+use whiskerd::record::{export, segment_path, RecordError, TlogReader, TlogWriter, WriterOptions};
 
 fn tmpdir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("whiskerd-record-{name}-{}", std::process::id()));
@@ -21,7 +19,11 @@ fn tmpdir(name: &str) -> PathBuf {
 }
 
 fn hdr(seq: u8) -> MavHeader {
-    MavHeader { system_id: 1, component_id: 191, sequence: seq }
+    MavHeader {
+        system_id: 1,
+        component_id: 191,
+        sequence: seq,
+    }
 }
 
 fn raw_msg(i: u32) -> MavMessage {
@@ -114,14 +116,33 @@ fn refuses_to_overwrite_and_rejects_non_frames() {
         TlogWriter::create(&p, WriterOptions::default()),
         Err(RecordError::Exists(_))
     ));
-    let mut w = TlogWriter::create(&p, WriterOptions { overwrite: true, ..Default::default() }).unwrap();
+    let mut w = TlogWriter::create(
+        &p,
+        WriterOptions {
+            overwrite: true,
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let f = v2_frame(hdr(0), &heartbeat());
-    assert!(matches!(w.write_raw(1, &f[..f.len() - 1]), Err(RecordError::InvalidFrame(_))));
-    assert!(matches!(w.write_raw(1, &[0x55; 20]), Err(RecordError::InvalidFrame(_))));
-    assert!(matches!(w.write_raw(1, &[]), Err(RecordError::InvalidFrame(_))));
+    assert!(matches!(
+        w.write_raw(1, &f[..f.len() - 1]),
+        Err(RecordError::InvalidFrame(_))
+    ));
+    assert!(matches!(
+        w.write_raw(1, &[0x55; 20]),
+        Err(RecordError::InvalidFrame(_))
+    ));
+    assert!(matches!(
+        w.write_raw(1, &[]),
+        Err(RecordError::InvalidFrame(_))
+    ));
     let mut long = f.clone();
     long.push(0);
-    assert!(matches!(w.write_raw(1, &long), Err(RecordError::InvalidFrame(_))));
+    assert!(matches!(
+        w.write_raw(1, &long),
+        Err(RecordError::InvalidFrame(_))
+    ));
     // MAVLink 1 cannot carry a project message (id 57400).
     assert!(matches!(
         w.write_message_versioned(1, MavlinkVersion::V1, hdr(0), &raw_msg(1)),
@@ -144,11 +165,18 @@ fn rotation_by_size_keeps_every_record_in_order() {
     let per_segment = max / rec_len;
     // A stale segment from an earlier run must be skipped, not overwritten.
     std::fs::write(segment_path(&p, 2), b"stale").unwrap();
-    let mut w = TlogWriter::create(&p, WriterOptions { max_segment_bytes: Some(max), ..Default::default() })
-        .unwrap();
+    let mut w = TlogWriter::create(
+        &p,
+        WriterOptions {
+            max_segment_bytes: Some(max),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let n = 100u32;
     for i in 0..n {
-        w.write_message(i as u64, hdr(i as u8), &raw_msg(i)).unwrap();
+        w.write_message(i as u64, hdr(i as u8), &raw_msg(i))
+            .unwrap();
     }
     let s = w.finish().unwrap();
     let expected_segments = (n as u64).div_ceil(per_segment) as usize;
@@ -176,33 +204,112 @@ fn rotation_by_size_keeps_every_record_in_order() {
     std::fs::remove_dir_all(&d).unwrap();
 }
 
+/// Flush interval of the flush tests: long enough that two consecutive statements never
+/// straddle it on a loaded machine, short enough to keep the test quick.
+const FLUSH: Duration = Duration::from_millis(300);
+
 #[test]
 fn flush_policy_bounds_loss_and_drop_flushes() {
     let d = tmpdir("flush");
     let p = d.join("f.tlog");
     let mut w = TlogWriter::create(
         &p,
-        WriterOptions { flush_interval: Duration::from_millis(50), ..Default::default() },
+        WriterOptions {
+            flush_interval: FLUSH,
+            ..Default::default()
+        },
     )
     .unwrap();
     let f = v2_frame(hdr(0), &heartbeat());
+    let rec = 8 + f.len() as u64;
     w.write_raw(1, &f).unwrap();
     // Buffered: nothing reached the file yet.
     assert_eq!(std::fs::metadata(&p).unwrap().len(), 0);
     assert!(!w.flush_if_due().unwrap());
-    std::thread::sleep(Duration::from_millis(60));
+    std::thread::sleep(FLUSH + Duration::from_millis(50));
+    // A timer tick after the interval flushes what is buffered.
     assert!(w.flush_if_due().unwrap());
-    assert_eq!(std::fs::metadata(&p).unwrap().len(), 8 + f.len() as u64);
-    // A write after the interval flushes by itself.
+    assert_eq!(std::fs::metadata(&p).unwrap().len(), rec);
+    assert!(!w.flush_if_due().unwrap(), "nothing buffered: no flush");
+    // A write after the interval flushes by itself (itself included).
     w.write_raw(2, &f).unwrap();
-    std::thread::sleep(Duration::from_millis(60));
+    std::thread::sleep(FLUSH + Duration::from_millis(50));
     w.write_raw(3, &f).unwrap();
-    assert_eq!(std::fs::metadata(&p).unwrap().len(), 3 * (8 + f.len() as u64));
+    assert_eq!(std::fs::metadata(&p).unwrap().len(), 3 * rec);
+    // An explicit flush.
     w.write_raw(4, &f).unwrap();
+    w.flush().unwrap();
+    assert_eq!(std::fs::metadata(&p).unwrap().len(), 4 * rec);
+    w.write_raw(5, &f).unwrap();
     drop(w); // no finish(): Drop flushes
     let (recs, stats) = read_all(&p);
     assert!(stats.is_clean());
-    assert_eq!(recs.iter().map(|r| r.timestamp_us).collect::<Vec<_>>(), vec![1, 2, 3, 4]);
+    assert_eq!(
+        recs.iter().map(|r| r.timestamp_us).collect::<Vec<_>>(),
+        vec![1, 2, 3, 4, 5]
+    );
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn crash_loses_only_records_since_the_last_flush() {
+    let d = tmpdir("crash");
+    let p = d.join("c.tlog");
+    let mut w = TlogWriter::create(
+        &p,
+        WriterOptions {
+            flush_interval: FLUSH,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let f = v2_frame(hdr(0), &heartbeat());
+    w.write_raw(1, &f).unwrap();
+    std::thread::sleep(FLUSH + Duration::from_millis(50));
+    w.write_raw(2, &f).unwrap(); // due: 1 and 2 reach the OS
+    w.write_raw(3, &f).unwrap(); // within the interval: buffered
+                                 // A crash: no Drop, no flush. The OS has everything up to the last flush.
+    std::mem::forget(w);
+    let (recs, stats) = read_all(&p);
+    assert!(stats.is_clean(), "{stats:?}");
+    assert_eq!(
+        recs.iter().map(|r| r.timestamp_us).collect::<Vec<_>>(),
+        vec![1, 2]
+    );
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn close_by_reference_loses_nothing_and_refuses_later_writes() {
+    let d = tmpdir("close");
+    let p = d.join("s.tlog");
+    // A flush interval longer than the test: only close() can write the records.
+    let mut w = TlogWriter::create(
+        &p,
+        WriterOptions {
+            flush_interval: Duration::from_secs(3600),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    for i in 0..50u32 {
+        w.write_message(i as u64, hdr(i as u8), &raw_msg(i))
+            .unwrap();
+    }
+    assert_eq!(std::fs::metadata(&p).unwrap().len(), 0);
+    let s = w.close().unwrap();
+    assert!(w.is_closed());
+    assert_eq!(s.records, 50);
+    assert_eq!(std::fs::metadata(&p).unwrap().len(), s.bytes);
+    assert!(matches!(
+        w.write_message(99, hdr(0), &raw_msg(0)),
+        Err(RecordError::Closed)
+    ));
+    assert_eq!(w.close().unwrap(), s, "closing twice is harmless");
+    let (recs, stats) = read_all(&p);
+    assert!(stats.is_clean());
+    assert_eq!(recs.len(), 50);
+    assert_eq!(recs[49].message, raw_msg(49));
     std::fs::remove_dir_all(&d).unwrap();
 }
 
@@ -253,7 +360,11 @@ fn corrupted_file_is_read_with_exact_counts() {
     assert_eq!(recs[4].version, MavlinkVersion::V1);
     assert_eq!(recs[4].message, heartbeat());
     assert_eq!(recs[4].header, hdr(9));
-    for (r, i) in recs.iter().filter(|r| r.version == MavlinkVersion::V2).zip([0, 1, 2, 4, 5]) {
+    for (r, i) in recs
+        .iter()
+        .filter(|r| r.version == MavlinkVersion::V2)
+        .zip([0, 1, 2, 4, 5])
+    {
         assert_eq!(r.message, good[i].1);
     }
     assert_eq!(s.records, 6);
@@ -293,7 +404,11 @@ fn pure_garbage_and_empty_input_never_panic() {
             x ^= x << 13;
             x ^= x >> 17;
             x ^= x << 5;
-            if x % 11 == 0 { 0xFD } else { (x >> 8) as u8 }
+            if x.is_multiple_of(11) {
+                0xFD
+            } else {
+                (x >> 8) as u8
+            }
         })
         .collect();
     let mut r = TlogReader::new(&junk[..]);
@@ -303,7 +418,11 @@ fn pure_garbage_and_empty_input_never_panic() {
     }
     let s = r.stats().clone();
     // Every byte is in a record or counted as skipped.
-    assert_eq!(in_records + s.garbage_bytes + s.truncated_tail_bytes, junk.len() as u64, "{s:?}");
+    assert_eq!(
+        in_records + s.garbage_bytes + s.truncated_tail_bytes,
+        junk.len() as u64,
+        "{s:?}"
+    );
     assert!(s.garbage_bytes > 190_000, "{s:?}");
     assert!(s.resyncs >= 1);
     // And the record iterator over the same bytes does not panic either.
@@ -326,17 +445,35 @@ fn export_writes_one_csv_per_message_type() {
         wind_e: -0.1,
         wind_d: f32::NAN,
         airflow_source: AirflowSource::AIRFLOW_SOURCE_WHISKER_MODEL,
-        health: AirflowHealth::AIRFLOW_HEALTH_FILTER_OK | AirflowHealth::AIRFLOW_HEALTH_CONTACT_DETECTED,
+        health: AirflowHealth::AIRFLOW_HEALTH_FILTER_OK
+            | AirflowHealth::AIRFLOW_HEALTH_CONTACT_DETECTED,
         ..Default::default()
     };
-    w.write_message(40, hdr(3), &MavMessage::AIRFLOW_ESTIMATE(est)).unwrap();
+    w.write_message(40, hdr(3), &MavMessage::AIRFLOW_ESTIMATE(est))
+        .unwrap();
     let mut text = [0u8; 50];
     text[..14].copy_from_slice(b"contact, \"big\"");
-    let st = STATUSTEXT_DATA { text: text.into(), ..Default::default() };
-    w.write_message(50, hdr(4), &MavMessage::STATUSTEXT(st)).unwrap();
-    let wc = WIND_COV_DATA { time_usec: 9, wind_x: 2.25, ..Default::default() };
-    w.write_message(60, MavHeader { system_id: 7, component_id: 1, sequence: 5 }, &MavMessage::WIND_COV(wc))
+    let st = STATUSTEXT_DATA {
+        text: text.into(),
+        ..Default::default()
+    };
+    w.write_message(50, hdr(4), &MavMessage::STATUSTEXT(st))
         .unwrap();
+    let wc = WIND_COV_DATA {
+        time_usec: 9,
+        wind_x: 2.25,
+        ..Default::default()
+    };
+    w.write_message(
+        60,
+        MavHeader {
+            system_id: 7,
+            component_id: 1,
+            sequence: 5,
+        },
+        &MavMessage::WIND_COV(wc),
+    )
+    .unwrap();
     w.finish().unwrap();
 
     let out = d.join("csv");
@@ -348,7 +485,10 @@ fn export_writes_one_csv_per_message_type() {
 
     let raw = std::fs::read_to_string(out.join("WHISKER_RAW.csv")).unwrap();
     let lines: Vec<&str> = raw.lines().collect();
-    assert_eq!(lines[0], "timestamp_us,sysid,compid,time_usec,bx,by,bz,temperature,sensor_id,status");
+    assert_eq!(
+        lines[0],
+        "timestamp_us,sysid,compid,time_usec,bx,by,bz,temperature,sensor_id,status"
+    );
     assert_eq!(lines[1], "20,1,191,1060000,1.5,-0.75,1003,25,3,1");
     assert_eq!(lines[2], "30,1,191,1080000,2,-1,1004,25,0,1");
     assert_eq!(lines.len(), 3);
@@ -373,12 +513,77 @@ fn export_writes_one_csv_per_message_type() {
     assert_eq!(get("health"), "33");
 
     let st = std::fs::read_to_string(out.join("STATUSTEXT.csv")).unwrap();
-    assert!(st.starts_with("timestamp_us,sysid,compid,severity,text,id,chunk_seq\n"), "{st}");
+    assert!(
+        st.starts_with("timestamp_us,sysid,compid,severity,text,id,chunk_seq\n"),
+        "{st}"
+    );
     assert!(st.contains(",\"contact, \"\"big\"\"\","), "{st}");
 
     let wc = std::fs::read_to_string(out.join("WIND_COV.csv")).unwrap();
     let l: Vec<&str> = wc.lines().collect();
     assert_eq!(l[0].split(',').nth(4), Some("wind_x"));
     assert!(l[1].starts_with("60,7,1,9,2.25,"), "{wc}");
+    std::fs::remove_dir_all(&d).unwrap();
+}
+
+#[test]
+fn cli_export_command() {
+    let d = tmpdir("cli");
+    let p = d.join("c.tlog");
+    let mut w = TlogWriter::create(&p, WriterOptions::default()).unwrap();
+    w.write_message(10, hdr(0), &heartbeat()).unwrap();
+    for i in 0..3u32 {
+        w.write_message(20 + i as u64, hdr(1 + i as u8), &raw_msg(i))
+            .unwrap();
+    }
+    w.finish().unwrap();
+    // Corrupt the tail: the export still succeeds and reports the skipped bytes.
+    let mut f = std::fs::OpenOptions::new().append(true).open(&p).unwrap();
+    std::io::Write::write_all(&mut f, &[0xAB; 5]).unwrap();
+    drop(f);
+    let out = d.join("csv");
+    let bin = env!("CARGO_BIN_EXE_whiskerd");
+    let o = std::process::Command::new(bin)
+        .args([
+            "export",
+            p.to_str().unwrap(),
+            "--csv",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{stdout}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(stdout.contains("WHISKER_RAW.csv: 3 rows"), "{stdout}");
+    assert!(stdout.contains("HEARTBEAT.csv: 1 rows"), "{stdout}");
+    assert!(stdout.contains(": 4 records;"), "{stdout}");
+    assert!(stdout.contains("5 truncated tail bytes"), "{stdout}");
+    let csv = std::fs::read_to_string(out.join("WHISKER_RAW.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 4);
+    // Wrong arguments: a usage error, not a panic.
+    let o = std::process::Command::new(bin)
+        .args(["export", p.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("usage: whiskerd export FILE.tlog --csv DIR")
+    );
+    // A missing input file: a clear error naming it.
+    let o = std::process::Command::new(bin)
+        .args([
+            "export",
+            d.join("nope.tlog").to_str().unwrap(),
+            "--csv",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nope.tlog"));
     std::fs::remove_dir_all(&d).unwrap();
 }

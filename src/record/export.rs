@@ -164,7 +164,11 @@ impl Flattener {
         r
     }
 
-    fn element<T: ?Sized + Serialize>(&mut self, index: usize, value: &T) -> Result<(), FlattenError> {
+    fn element<T: ?Sized + Serialize>(
+        &mut self,
+        index: usize,
+        value: &T,
+    ) -> Result<(), FlattenError> {
         let saved = self.prefix.clone();
         self.prefix = format!("{saved}_{index}");
         let r = value.serialize(&mut *self);
@@ -315,10 +319,7 @@ impl<'a> ser::Serializer for &'a mut Flattener {
         Ok(Seq { f: self, i: 0 })
     }
     fn serialize_map(self, _len: Option<usize>) -> Result<MapState<'a>, FlattenError> {
-        Ok(MapState {
-            f: self,
-            key: None,
-        })
+        Ok(MapState { f: self, key: None })
     }
     fn serialize_struct(self, _name: &'static str, _len: usize) -> Result<Self, FlattenError> {
         Ok(self)

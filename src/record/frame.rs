@@ -1,11 +1,13 @@
 //! MAVLink frame layout: what the writer validates and the reader resynchronises on.
+//!
+//! The link's [`crate::link::framing::FrameDecoder`] scans a byte stream for frames; a
+//! `.tlog` interleaves 8-byte timestamps (which may contain start bytes) with the frames,
+//! so the reader needs the layout of one candidate frame at a known offset instead. The
+//! start bytes are the link's.
 
 use mavlink::consts::v2::{IFLAG_SIGNED, IFLAG_SYSID32, SIGNATURE_SIZE, SUPPORTED_IFLAGS};
 
-/// MAVLink 1 start-of-frame marker.
-pub(crate) const STX_V1: u8 = 0xFE;
-/// MAVLink 2 start-of-frame marker.
-pub(crate) const STX_V2: u8 = 0xFD;
+pub(crate) use crate::link::framing::{STX_V1, STX_V2};
 
 /// Layout of one frame, known from its first bytes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -64,12 +64,14 @@ pub struct RawRecord {
 }
 
 impl RawRecord {
-    fn payload(&self) -> &[u8] {
-        let l = match frame::peek(&self.frame) {
-            Peek::Frame(l) => l,
-            _ => unreachable!("RawRecord holds a complete frame"),
-        };
-        &self.frame[l.header_len..l.header_len + l.payload_len]
+    /// The payload bytes (empty if `frame` is not a complete frame).
+    pub fn payload(&self) -> &[u8] {
+        match frame::peek(&self.frame) {
+            Peek::Frame(l) if l.len == self.frame.len() => {
+                &self.frame[l.header_len..l.header_len + l.payload_len]
+            }
+            _ => &[],
+        }
     }
 }
 
@@ -90,7 +92,11 @@ pub struct Record {
 
 enum Candidate {
     /// A record of `len` bytes (timestamp included).
-    Valid { len: usize, layout: Layout, known: bool },
+    Valid {
+        len: usize,
+        layout: Layout,
+        known: bool,
+    },
     BadCrc,
     Invalid,
     /// The input ends inside this candidate.
@@ -233,7 +239,8 @@ impl<R: Read> TlogReader<R> {
                 return Ok(());
             }
             let m = self.buf[q + 8];
-            if (m == STX_V2 || m == STX_V1) && matches!(self.candidate(q)?, Candidate::Valid { .. }) {
+            if (m == STX_V2 || m == STX_V1) && matches!(self.candidate(q)?, Candidate::Valid { .. })
+            {
                 self.stats.garbage_bytes += (q - start) as u64;
                 self.pos = q;
                 return Ok(());

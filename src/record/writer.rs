@@ -10,6 +10,7 @@ use mavlink::{MAVLinkV1MessageRaw, MAVLinkV2MessageRaw, MavHeader, MavlinkVersio
 use super::frame::{self, Peek};
 use super::RecordError;
 use crate::dialect::MavMessage;
+use crate::link::FrameRecord;
 
 /// How a [`TlogWriter`] rotates and flushes.
 #[derive(Debug, Clone, PartialEq)]
@@ -75,9 +76,17 @@ pub fn segment_path(base: &Path, index: u32) -> PathBuf {
 ///
 /// Durability: records are buffered and handed to the OS when `flush_interval` (1 s) has
 /// passed since the last flush, at rotation, on [`TlogWriter::flush`], on
-/// [`TlogWriter::finish`] (which also syncs to disk) and when the writer is dropped. A process
-/// that writes continuously loses at most one `flush_interval` on a crash; a process that may
-/// stop writing for a while should call [`TlogWriter::flush_if_due`] from a timer.
+/// [`TlogWriter::close`] / [`TlogWriter::finish`] (which also sync to disk) and when the
+/// writer is dropped. A process crash therefore loses only the records written since the
+/// last flush: at most one `flush_interval` while records keep coming (every write checks
+/// the interval). A process that may stop writing for a while (a quiet link) should call
+/// [`TlogWriter::flush_if_due`] from a timer of about `flush_interval`; the daemon's
+/// SIGINT/SIGTERM path calls [`TlogWriter::close`], which loses nothing.
+///
+/// Rotation: before a record would push the current segment past
+/// [`WriterOptions::max_segment_bytes`], the segment is flushed, synced and closed and the
+/// next one ([`segment_path`]) opened. Records never span segments, so every segment is a
+/// valid `.tlog` on its own and the segments concatenated in order are the whole recording.
 #[derive(Debug)]
 pub struct TlogWriter {
     base: PathBuf,
@@ -141,6 +150,9 @@ impl TlogWriter {
                     }
                 )))
             }
+        }
+        if self.out.is_none() {
+            return Err(RecordError::Closed);
         }
         let record_len = 8 + frame.len() as u64;
         if let Some(max) = self.opts.max_segment_bytes {
@@ -219,10 +231,28 @@ impl TlogWriter {
         self.flush_inner(self.opts.sync_on_flush)
     }
 
-    /// Flushes, syncs to disk and closes the recording.
-    pub fn finish(mut self) -> Result<RecordingSummary, RecordError> {
+    /// Records a frame the link received or sent, at its wall-clock time
+    /// ([`FrameRecord::wall_us`]), with its exact bytes.
+    pub fn write_link_frame(&mut self, frame: &FrameRecord) -> Result<(), RecordError> {
+        self.write_raw(frame.wall_us, &frame.raw)
+    }
+
+    /// Flushes, syncs to disk and closes the recording; later writes fail with
+    /// [`RecordError::Closed`]. For a shutdown path that holds the writer by reference (a
+    /// SIGINT/SIGTERM handler); closing twice is harmless.
+    pub fn close(&mut self) -> Result<RecordingSummary, RecordError> {
         self.close_current()?;
         Ok(self.summary())
+    }
+
+    /// Whether [`TlogWriter::close`] (or a failed rotation) closed the recording.
+    pub fn is_closed(&self) -> bool {
+        self.out.is_none()
+    }
+
+    /// Flushes, syncs to disk and closes the recording.
+    pub fn finish(mut self) -> Result<RecordingSummary, RecordError> {
+        self.close()
     }
 
     /// Segments so far, records and bytes written.
@@ -236,7 +266,10 @@ impl TlogWriter {
 
     /// Path of the segment being written.
     pub fn current_path(&self) -> &Path {
-        self.segments.last().map(PathBuf::as_path).unwrap_or(&self.base)
+        self.segments
+            .last()
+            .map(PathBuf::as_path)
+            .unwrap_or(&self.base)
     }
 
     fn flush_inner(&mut self, sync: bool) -> Result<(), RecordError> {

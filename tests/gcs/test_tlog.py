@@ -86,14 +86,18 @@ def test_ids_and_crc_extra_agree_with_rust(dialect):
 
 
 def test_ids_collide_with_no_pymavlink_dialect(dialect):
-    """pymavlink ships its own copy of the definitions; none uses our ids."""
+    """pymavlink ships its own copy of the definitions (the XML beside each generated
+    dialect module); none of them uses our ids."""
     import re
     import pymavlink
 
-    defs = Path(pymavlink.__file__).parent / "message_definitions" / "v1.0"
-    xmls = list(defs.glob("*.xml"))
-    if not xmls:
-        pytest.skip("this pymavlink build ships no XML definitions")
+    base = Path(pymavlink.__file__).parent
+    xmls = sorted((base / "dialects" / "v20").glob("*.xml")) + sorted(
+        (base / "message_definitions" / "v1.0").glob("*.xml")
+    )
+    names = {x.name for x in xmls}
+    # The check must have something to check: the dialects we include are among them.
+    assert {"common.xml", "ardupilotmega.xml", "all.xml"} <= names, names
     ours = {57400, 57401, 57402}
     for x in xmls:
         ids = {int(i) for i in re.findall(r'<message[^>]*\bid="(\d+)"', x.read_text())}
