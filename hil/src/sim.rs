@@ -36,13 +36,13 @@ use crate::motor;
 use crate::odometry::{Kinematics, Odometry, OdometrySample};
 use crate::rng::SimRng;
 use crate::scenario::Scenario;
-use crate::touch::TouchField;
+use crate::touch::{TouchField, TouchSpec};
 use crate::trajectory::{Phase, TrajectoryGenerator};
 use crate::vehicle::{
     Evaluation, ParamError, RotorArray, Surroundings, VehicleParams, VehicleState, MAX_ROTORS,
 };
 use crate::whisker::{WhiskerArray, WhiskerError, WhiskerInputs, WhiskerTruth};
-use crate::wind::WindField;
+use crate::wind::{WindField, WindSource};
 use nalgebra::{UnitQuaternion, Vector3};
 use whiskerd::config::Config;
 
@@ -375,6 +375,22 @@ impl Sim {
     /// The wind field itself.
     pub fn wind_field(&self) -> &WindField {
         &self.wind
+    }
+
+    /// Adds a wind source from now on (times in its schedule are simulation time); it
+    /// acts from the next step. For tests that switch wind on by command.
+    pub fn add_wind(&mut self, source: WindSource) -> Result<(), SimError> {
+        self.wind
+            .push(source)
+            .map_err(|(k, m)| SimError::Scenario(k, m))
+    }
+
+    /// Adds an interaction-force profile (times are simulation time); it acts from the
+    /// next step. For tests that apply a touch by command.
+    pub fn add_touch(&mut self, spec: TouchSpec) -> Result<(), SimError> {
+        self.touch
+            .push(spec)
+            .map_err(|(k, m)| SimError::Scenario(k, m))
     }
 
     /// True once the vehicle has landed (and sat for 1 s) or the scenario's

@@ -225,6 +225,14 @@ impl TouchField {
     pub fn force_w(&self, t: f64) -> Vector3<f64> {
         self.specs.iter().map(|s| s.force_w(t)).sum()
     }
+
+    /// Adds one more profile (superposed on the others), e.g. a touch applied on
+    /// command during a live run. Validated as a scenario's `touch` entry would be.
+    pub fn push(&mut self, spec: TouchSpec) -> Result<(), (String, String)> {
+        spec.validate(&format!("touch[{}]", self.specs.len()))?;
+        self.specs.push(spec);
+        Ok(())
+    }
 }
 
 #[cfg(test)]

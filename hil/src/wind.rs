@@ -379,6 +379,8 @@ pub struct WindField {
     jet: Vec<Option<(Vector3<f64>, SimRng)>>,
     /// Longitudinal axis of the turbulence (unit, horizontal).
     u_axis: Vector3<f64>,
+    /// The seed of the turbulence streams (for sources added later).
+    seed: u64,
 }
 
 impl WindField {
@@ -418,7 +420,33 @@ impl WindField {
             dryden,
             jet,
             u_axis,
+            seed,
         }
+    }
+
+    /// Adds one more source (superposed on the others), e.g. wind switched on by command
+    /// during a live run; its turbulence stream is derived from the field's seed and the
+    /// source's index, as if the scenario had listed it. The turbulence axes stay those
+    /// of the original sources. Validated as a scenario's `wind` entry would be.
+    pub fn push(&mut self, source: WindSource) -> Result<(), (String, String)> {
+        let i = self.sources.len();
+        source.validate(&format!("wind[{i}]"))?;
+        match &source {
+            WindSource::Dryden(d) => self.dryden.push((
+                i,
+                Dryden::new(d, SimRng::stream(self.seed, &format!("dryden{i}"))),
+            )),
+            WindSource::Blower(b) if b.turbulence_intensity > 0.0 => {
+                let mut rng = SimRng::stream(self.seed, &format!("jet{i}"));
+                self.jet.push(Some((rng.gaussian3(), rng)));
+                self.sources.push(source);
+                return Ok(());
+            }
+            _ => {}
+        }
+        self.jet.push(None);
+        self.sources.push(source);
+        Ok(())
     }
 
     /// Still air.

@@ -200,9 +200,21 @@ fn ardupilot_message_set_and_sr_rates() {
     // SCALED_IMU on request; ODOMETRY is not an ArduPilot stream.
     let (_, ack) = command(&mut peer, &set_interval(ids::SCALED_IMU, 40_000.0));
     assert_ack_bytes(&ack, 511, 0);
+    // FAILED for ODOMETRY, with ArduPilot's STATUSTEXT right after the ACK.
     let (_, ack) = command(&mut peer, &set_interval(ids::ODOMETRY, 10_000.0));
-    assert_ack_bytes(&ack, 511, 2);
+    assert_ack_bytes(&ack, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL as u16, 4);
     let heard = peer.listen(Duration::from_millis(2000));
+    let texts: Vec<String> = heard
+        .iter()
+        .filter_map(|h| match &h.message {
+            MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap().to_string()),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(
+        texts,
+        vec!["No ap_message for mavlink id (331)".to_string()]
+    );
     assert_rate(&heard, ids::SCALED_IMU, 25.0);
     assert!(!ids_from(&heard, 1).contains(&ids::ODOMETRY));
     mock.stop();
@@ -249,10 +261,11 @@ fn set_message_interval_changes_rates_and_is_acked() {
     let heard = peer.listen(Duration::from_millis(2000));
     assert_rate(&heard, ids::ACTUATOR_OUTPUT_STATUS, 20.0);
 
-    // DENIED for what PX4 does not stream, and for the truth message when truth is off.
+    // FAILED (as PX4's receiver answers) for what PX4 does not stream, and for the
+    // truth message when truth is off.
     for id in [ids::RAW_IMU, WHISKER_SIM_TRUTH_ID] {
         let (_, ack) = command(&mut peer, &set_interval(id, 20_000.0));
-        assert_ack_bytes(&ack, 511, MavResult::MAV_RESULT_DENIED as u8);
+        assert_ack_bytes(&ack, 511, MavResult::MAV_RESULT_FAILED as u8);
     }
     // Another command: UNSUPPORTED.
     let other = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
@@ -268,7 +281,7 @@ fn set_message_interval_changes_rates_and_is_acked() {
         c.acks.get(&(MavResult::MAV_RESULT_ACCEPTED as u32)),
         Some(&4)
     );
-    assert_eq!(c.acks.get(&(MavResult::MAV_RESULT_DENIED as u32)), Some(&2));
+    assert_eq!(c.acks.get(&(MavResult::MAV_RESULT_FAILED as u32)), Some(&2));
     mock.stop();
 }
 

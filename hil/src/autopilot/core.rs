@@ -14,17 +14,29 @@
 //! a real reboot).
 //!
 //! # Commands
+//! Answered with COMMAND_ACK (to the sender's system and component), the results as the
+//! real stacks give them:
 //! - MAV_CMD_SET_MESSAGE_INTERVAL (COMMAND_LONG or COMMAND_INT): param1 message id,
-//!   param2 interval µs (−1 off, 0 default). ACCEPTED, or DENIED for a message the
-//!   profile cannot send (also for a malformed interval).
-//! - MAV_CMD_REQUEST_MESSAGE: param1 message id; ACCEPTED and the message sent once,
-//!   DENIED if the profile cannot send it (or has no data yet).
+//!   param2 interval µs. ACCEPTED; FAILED for a message the profile cannot stream (PX4
+//!   also for HEARTBEAT and a non-zero param3/param4/param7; ArduPilot also sends the
+//!   STATUSTEXT "No ap_message for mavlink id (N)"). See
+//!   `AutopilotCore::set_message_interval` for each stack's reading of param2
+//!   (ArduPilot keeps whole milliseconds).
+//! - MAV_CMD_REQUEST_MESSAGE: param1 message id; ACCEPTED and the message sent once.
+//!   PX4: DENIED if nothing could be sent; ArduPilot: FAILED for an unknown message.
 //! - MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN with param1 = 1: ACCEPTED, then a reboot.
 //! - Any other command: UNSUPPORTED.
-//! - REQUEST_DATA_STREAM (ArduPilot only): sets a stream group's rate.
+//! - REQUEST_DATA_STREAM (ArduPilot only, no ACK): sets a stream group's rate.
 //!
-//! Commands addressed to another system or component are ignored, as are messages from
-//! the autopilot's own system and component (its own echo).
+//! PX4 takes a command only when `target_system` is its own system id (not 0) and
+//! `target_component` its component id or 0; ArduPilot also takes `target_system` 0.
+//! Other commands are ignored without an ACK.
+//!
+//! # Test controls
+//! [`AutopilotCore::mute`] silences one stream (the daemon's staleness tests);
+//! [`AutopilotCore::reboot`] simulates a reboot.
+//!
+//! Messages from the autopilot's own system and component (its own echo) are ignored.
 //!
 //! # TIMESYNC
 //! A request (`tc1 = 0`) is answered at once with `tc1` = the autopilot's time since
@@ -32,7 +44,7 @@
 //! time-sync v2 behaviour; ArduPilot answers the same way). The PX4 profile's TIMESYNC
 //! stream sends the autopilot's own requests (`tc1 = 0`, `ts1` = its time in ns).
 
-use std::collections::HashMap;
+use std::collections::{BTreeSet, HashMap};
 
 use whiskerd::dialect::*;
 
@@ -98,6 +110,8 @@ pub struct CoreCounters {
     pub reboots: u64,
     /// Messages ignored while rebooting.
     pub ignored_while_down: u64,
+    /// Stream messages not sent because the stream was muted.
+    pub muted_drops: u64,
 }
 
 /// The mock autopilot's state machine.
@@ -118,14 +132,8 @@ pub struct AutopilotCore {
     last_sent_seq: HashMap<u32, u64>,
     counters: CoreCounters,
     due: Vec<u32>,
-}
-
-fn result_of(ok: bool) -> MavResult {
-    if ok {
-        MavResult::MAV_RESULT_ACCEPTED
-    } else {
-        MavResult::MAV_RESULT_DENIED
-    }
+    /// Streams silenced by the test harness ([`AutopilotCore::mute`]).
+    muted: BTreeSet<u32>,
 }
 
 impl AutopilotCore {
@@ -150,6 +158,7 @@ impl AutopilotCore {
             last_sent_seq: HashMap::new(),
             counters: CoreCounters::default(),
             due: Vec::new(),
+            muted: BTreeSet::new(),
         }
     }
 
@@ -202,6 +211,24 @@ impl AutopilotCore {
         self.truth = Some(out.truth);
     }
 
+    /// Silences stream `id` (test control: a sensor or estimator output that stops
+    /// while the link stays up). Its schedule keeps running, requests for it are still
+    /// acknowledged as usual, but nothing of it is sent, not even on
+    /// MAV_CMD_REQUEST_MESSAGE, until [`AutopilotCore::unmute`]. Survives a reboot.
+    pub fn mute(&mut self, id: u32) {
+        self.muted.insert(id);
+    }
+
+    /// Lets stream `id` flow again (at whatever interval it has now).
+    pub fn unmute(&mut self, id: u32) {
+        self.muted.remove(&id);
+    }
+
+    /// The muted streams.
+    pub fn muted(&self) -> &BTreeSet<u32> {
+        &self.muted
+    }
+
     /// Starts a reboot at `t`: silent for `reboot_downtime_s`, then the clock restarts.
     pub fn reboot(&mut self, t: f64) {
         let up = t + self.opts.reboot_downtime_s;
@@ -233,6 +260,10 @@ impl AutopilotCore {
         due.clear();
         self.streams.take_due(t, &mut due);
         for &id in &due {
+            if self.muted.contains(&id) {
+                self.counters.muted_drops += 1;
+                continue;
+            }
             if let Some(m) = self.build(id, t, true) {
                 *self.counters.sent.entry(id).or_default() += 1;
                 out.push((self.opts.component_id, m));
@@ -328,9 +359,103 @@ impl AutopilotCore {
         }
     }
 
+    /// Whether a command addressed to (`target_system`, `target_component`) is for this
+    /// autopilot. PX4 (`evaluate_target_ok`) wants its own system id exactly and its
+    /// component id or 0; ArduPilot's router also takes system 0 (broadcast).
+    fn command_for_us(&self, target_system: u8, target_component: u8) -> bool {
+        let sys_ok = target_system == self.opts.system_id
+            || (target_system == 0 && self.profile.kind == ProfileKind::ArduPilot);
+        sys_ok && (target_component == 0 || target_component == self.opts.component_id)
+    }
+
+    /// Whether a non-command message addressed to (`target_system`, `target_component`)
+    /// is for this autopilot (0 = broadcast, both profiles).
     fn addressed_to_us(&self, target_system: u8, target_component: u8) -> bool {
         (target_system == 0 || target_system == self.opts.system_id)
             && (target_component == 0 || target_component == self.opts.component_id)
+    }
+
+    /// MAV_CMD_SET_MESSAGE_INTERVAL as each stack reads it.
+    ///
+    /// PX4 (`MavlinkReceiver::set_message_interval`): message id `(int)(param1 + 0.5)`;
+    /// HEARTBEAT, an unknown stream, or a non-zero param3 / param4 / param7 (response
+    /// target) → FAILED; interval < 0 stops the stream, 0 restores the default, > 0 sets
+    /// it [µs].
+    ///
+    /// ArduPilot (`GCS_MAVLINK::set_message_interval`): message id `(uint32_t)param1`;
+    /// interval −1 stops, 0 restores the default, any other value is cut to whole
+    /// milliseconds (below 1 ms → 1 ms, above 60 s → 60 s). An unknown message →
+    /// FAILED and a STATUSTEXT (INFO) "No ap_message for mavlink id (N)".
+    fn set_message_interval(
+        &mut self,
+        t: f64,
+        p: &[f32; 7],
+        out: &mut Vec<(u8, MavMessage)>,
+    ) -> MavResult {
+        let failed = MavResult::MAV_RESULT_FAILED;
+        if !p[0].is_finite() || !p[1].is_finite() {
+            return failed;
+        }
+        match self.profile.kind {
+            ProfileKind::Px4 => {
+                let id = (p[0] + 0.5) as i64;
+                let nonzero = |x: f32| x.is_finite() && (x + 0.5) as i64 != 0;
+                if id <= 0 || id > i64::from(u32::MAX) || nonzero(p[2]) || nonzero(p[3]) {
+                    return failed;
+                }
+                if nonzero(p[6]) {
+                    return failed;
+                }
+                let id = id as u32;
+                let interval = p[1];
+                let r = if interval < -0.00001 {
+                    self.streams.set_interval(id, None, t)
+                } else if interval > 0.00001 {
+                    self.streams
+                        .set_interval(id, Some(f64::from(interval) * 1e-6), t)
+                } else {
+                    self.streams.restore_default(id, t)
+                };
+                if r.is_ok() {
+                    MavResult::MAV_RESULT_ACCEPTED
+                } else {
+                    failed
+                }
+            }
+            ProfileKind::ArduPilot => {
+                let id = p[0].max(0.0) as u32;
+                if !self.streams.has(id) {
+                    out.push((
+                        self.opts.component_id,
+                        messages::statustext(
+                            MavSeverity::MAV_SEVERITY_INFO,
+                            &format!("No ap_message for mavlink id ({id})"),
+                        ),
+                    ));
+                    return failed;
+                }
+                let interval_us = p[1] as i32;
+                let r = match interval_us {
+                    0 => self.streams.restore_default(id, t),
+                    -1 => self.streams.set_interval(id, None, t),
+                    us => {
+                        let ms = if us < 1000 {
+                            1
+                        } else if us > 60_000_000 {
+                            60_000
+                        } else {
+                            us / 1000
+                        };
+                        self.streams.set_interval(id, Some(f64::from(ms) * 1e-3), t)
+                    }
+                };
+                if r.is_ok() {
+                    MavResult::MAV_RESULT_ACCEPTED
+                } else {
+                    failed
+                }
+            }
+        }
     }
 
     fn command(
@@ -338,35 +463,46 @@ impl AutopilotCore {
         t: f64,
         header: &MavHeader,
         command: MavCmd,
-        params: [f32; 2],
+        params: [f32; 7],
         out: &mut Vec<(u8, MavMessage)>,
     ) {
+        let px4 = self.profile.kind == ProfileKind::Px4;
         let mut after: Option<MavMessage> = None;
         let mut reboot = false;
+        let mut notes: Vec<(u8, MavMessage)> = Vec::new();
         let result = match command {
             MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
-                let id = params[0];
-                let ok = id.is_finite()
-                    && id >= 0.0
-                    && id.fract() == 0.0
-                    && self
-                        .streams
-                        .set_interval_us(id as u32, f64::from(params[1]), t)
-                        .is_ok();
-                if !ok {
-                    tracing::debug!(id, interval_us = params[1], "SET_MESSAGE_INTERVAL denied");
+                let r = self.set_message_interval(t, &params, &mut notes);
+                if r != MavResult::MAV_RESULT_ACCEPTED {
+                    tracing::debug!(
+                        id = params[0],
+                        interval_us = params[1],
+                        "SET_MESSAGE_INTERVAL refused"
+                    );
                 }
-                result_of(ok)
+                r
             }
             MavCmd::MAV_CMD_REQUEST_MESSAGE => {
-                let id = params[0];
-                let ok = id.is_finite() && id >= 0.0 && self.profile.stream(id as u32).is_some();
-                after = if ok {
-                    self.build(id as u32, t, false)
+                // PX4: (uint16_t)roundf(param1); DENIED when nothing could be sent.
+                // ArduPilot: (uint32_t)param1; FAILED for an unknown message, otherwise
+                // ACCEPTED (and sent when it has data).
+                let id = if px4 {
+                    params[0].round().max(0.0) as u32
+                } else {
+                    params[0].max(0.0) as u32
+                };
+                let known = params[0].is_finite() && self.profile.stream(id).is_some();
+                after = if known && !self.muted.contains(&id) {
+                    self.build(id, t, false)
                 } else {
                     None
                 };
-                result_of(after.is_some())
+                match (px4, known, after.is_some()) {
+                    (_, _, true) => MavResult::MAV_RESULT_ACCEPTED,
+                    (true, _, false) => MavResult::MAV_RESULT_DENIED,
+                    (false, true, false) => MavResult::MAV_RESULT_ACCEPTED,
+                    (false, false, false) => MavResult::MAV_RESULT_FAILED,
+                }
             }
             MavCmd::MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN if params[0] == 1.0 => {
                 reboot = true;
@@ -379,6 +515,10 @@ impl AutopilotCore {
             self.opts.component_id,
             messages::command_ack(command, result, header.system_id as u8, header.component_id),
         ));
+        for (c, m) in notes {
+            *self.counters.sent.entry(m.message_id()).or_default() += 1;
+            out.push((c, m));
+        }
         if let Some(m) = after {
             *self.counters.sent.entry(m.message_id()).or_default() += 1;
             out.push((self.opts.component_id, m));
@@ -409,14 +549,20 @@ impl AutopilotCore {
         }
         match msg {
             MavMessage::COMMAND_LONG(c)
-                if self.addressed_to_us(c.target_system, c.target_component) =>
+                if self.command_for_us(c.target_system, c.target_component) =>
             {
-                self.command(t, header, c.command, [c.param1, c.param2], out)
+                let p = [
+                    c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
+                ];
+                self.command(t, header, c.command, p, out)
             }
             MavMessage::COMMAND_INT(c)
-                if self.addressed_to_us(c.target_system, c.target_component) =>
+                if self.command_for_us(c.target_system, c.target_component) =>
             {
-                self.command(t, header, c.command, [c.param1, c.param2], out)
+                let p = [
+                    c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
+                ];
+                self.command(t, header, c.command, p, out)
             }
             MavMessage::TIMESYNC(ts) if ts.tc1 == 0 => {
                 self.counters.timesync_replies += 1;
@@ -494,7 +640,7 @@ mod tests {
                 ),
                 (
                     MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
-                    MavResult::MAV_RESULT_DENIED,
+                    MavResult::MAV_RESULT_FAILED,
                     1,
                     191
                 ),
@@ -537,5 +683,226 @@ mod tests {
         c.poll(4.25, &mut out);
         assert!(matches!(out[0].1, MavMessage::HEARTBEAT(_)));
         assert_eq!(c.time_boot_us(4.25), 250_000);
+    }
+
+    fn cmd(command: MavCmd, p: [f32; 7], target_system: u8) -> MavMessage {
+        MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: p[0],
+            param2: p[1],
+            param3: p[2],
+            param4: p[3],
+            param5: p[4],
+            param6: p[5],
+            param7: p[6],
+            command,
+            target_system,
+            target_component: 1,
+            confirmation: 0,
+        })
+    }
+
+    fn ack_results(out: &[(u8, MavMessage)]) -> Vec<MavResult> {
+        out.iter()
+            .filter_map(|(_, m)| match m {
+                MavMessage::COMMAND_ACK(a) => Some(a.result),
+                _ => None,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn px4_set_message_interval_results_and_targeting() {
+        use MavResult::*;
+        let mut c = AutopilotCore::new(Profile::px4(), AutopilotOptions::default());
+        let sim = MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL;
+        // (params, result, ODOMETRY's interval afterwards; None: not checked).
+        type Case = ([f32; 7], MavResult, Option<Option<f64>>);
+        let cases: &[Case] = &[
+            // Rounded id (330.6 → 331), interval in µs.
+            (
+                [330.6, 20_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                MAV_RESULT_ACCEPTED,
+                Some(Some(0.02)),
+            ),
+            // Any negative interval stops the stream.
+            (
+                [331.0, -7.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                MAV_RESULT_ACCEPTED,
+                Some(None),
+            ),
+            // 0: the default (30 Hz).
+            (
+                [331.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                MAV_RESULT_ACCEPTED,
+                Some(Some(1.0 / 30.0)),
+            ),
+            // A response target (param7) is not supported: FAILED, nothing changes.
+            (
+                [331.0, 5000.0, 0.0, 0.0, 0.0, 0.0, 1.0],
+                MAV_RESULT_FAILED,
+                Some(Some(1.0 / 30.0)),
+            ),
+            (
+                [331.0, 5000.0, 2.0, 0.0, 0.0, 0.0, 0.0],
+                MAV_RESULT_FAILED,
+                Some(Some(1.0 / 30.0)),
+            ),
+            (
+                [f32::NAN, 5000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                MAV_RESULT_FAILED,
+                None,
+            ),
+        ];
+        for (p, want, interval) in cases {
+            let mut out = Vec::new();
+            c.handle(1.0, &hdr(), &cmd(sim, *p, 1), &mut out);
+            assert_eq!(ack_results(&out), vec![*want], "{p:?}");
+            if let Some(iv) = interval {
+                let got = c.streams().interval(ids::ODOMETRY).unwrap();
+                match (got, iv) {
+                    (Some(a), Some(b)) => assert!((a - b).abs() < 1e-9, "{p:?}: {a}"),
+                    (a, b) => assert_eq!(a, *b, "{p:?}"),
+                }
+            }
+        }
+        // HEARTBEAT, a stream PX4 lacks, and an unknown id: FAILED, no STATUSTEXT.
+        for id in [0.0, 27.0, 9999.0] {
+            let mut out = Vec::new();
+            c.handle(
+                1.0,
+                &hdr(),
+                &cmd(sim, [id, 1e5, 0.0, 0.0, 0.0, 0.0, 0.0], 1),
+                &mut out,
+            );
+            assert_eq!(ack_results(&out), vec![MAV_RESULT_FAILED]);
+            assert_eq!(out.len(), 1);
+        }
+        // PX4 takes commands only for its own system id: broadcast (0) is ignored.
+        let mut out = Vec::new();
+        c.handle(
+            1.0,
+            &hdr(),
+            &cmd(sim, [331.0, 1e4, 0.0, 0.0, 0.0, 0.0, 0.0], 0),
+            &mut out,
+        );
+        assert!(out.is_empty());
+        c.handle(
+            1.0,
+            &hdr(),
+            &cmd(sim, [331.0, 1e4, 0.0, 0.0, 0.0, 0.0, 0.0], 2),
+            &mut out,
+        );
+        assert!(out.is_empty());
+        // Unknown commands: UNSUPPORTED; REQUEST_MESSAGE of nothing: DENIED.
+        c.handle(
+            1.0,
+            &hdr(),
+            &cmd(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0; 7], 1),
+            &mut out,
+        );
+        c.handle(
+            1.0,
+            &hdr(),
+            &cmd(
+                MavCmd::MAV_CMD_REQUEST_MESSAGE,
+                [27.0, 0., 0., 0., 0., 0., 0.],
+                1,
+            ),
+            &mut out,
+        );
+        assert_eq!(
+            ack_results(&out),
+            vec![MAV_RESULT_UNSUPPORTED, MAV_RESULT_DENIED]
+        );
+    }
+
+    #[test]
+    fn ardupilot_set_message_interval_results_and_milliseconds() {
+        use MavResult::*;
+        let mut c = AutopilotCore::new(Profile::ardupilot(), AutopilotOptions::default());
+        let sim = MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL;
+        // (param2 µs, interval ArduPilot keeps [s]).
+        for (us, want) in [
+            (33_333.0f32, Some(0.033)),
+            (5_000.0, Some(0.005)),
+            (999.0, Some(0.001)),
+            (-5.0, Some(0.001)),
+            (9e7, Some(60.0)),
+            (-1.0, None),
+            (0.0, None), // the SR default: 0 Hz
+        ] {
+            let mut out = Vec::new();
+            c.handle(
+                1.0,
+                &hdr(),
+                &cmd(sim, [30.0, us, 0., 0., 0., 0., 0.], 0),
+                &mut out,
+            );
+            assert_eq!(ack_results(&out), vec![MAV_RESULT_ACCEPTED], "{us}");
+            let got = c.streams().interval(ids::ATTITUDE).unwrap();
+            match (got, want) {
+                (Some(a), Some(b)) => assert!((a - b).abs() < 1e-12, "{us}: {a}"),
+                (a, b) => assert_eq!(a, b, "{us}"),
+            }
+        }
+        // Unknown to ArduPilot (ODOMETRY): FAILED, then its STATUSTEXT.
+        let mut out = Vec::new();
+        c.handle(
+            1.0,
+            &hdr(),
+            &cmd(sim, [331.0, 1e4, 0., 0., 0., 0., 0.], 1),
+            &mut out,
+        );
+        assert_eq!(ack_results(&out), vec![MAV_RESULT_FAILED]);
+        let MavMessage::STATUSTEXT(st) = &out[1].1 else {
+            panic!("{:?}", out[1])
+        };
+        assert_eq!(st.severity, MavSeverity::MAV_SEVERITY_INFO);
+        assert_eq!(
+            st.text.to_str().unwrap(),
+            "No ap_message for mavlink id (331)"
+        );
+        assert_eq!((st.id, st.chunk_seq), (0, 0));
+        // REQUEST_MESSAGE: FAILED when unknown, ACCEPTED otherwise (even with no data).
+        let mut out = Vec::new();
+        let rm = MavCmd::MAV_CMD_REQUEST_MESSAGE;
+        c.handle(
+            1.0,
+            &hdr(),
+            &cmd(rm, [331.0, 0., 0., 0., 0., 0., 0.], 1),
+            &mut out,
+        );
+        c.handle(
+            1.0,
+            &hdr(),
+            &cmd(rm, [30.0, 0., 0., 0., 0., 0., 0.], 1),
+            &mut out,
+        );
+        assert_eq!(
+            ack_results(&out),
+            vec![MAV_RESULT_FAILED, MAV_RESULT_ACCEPTED]
+        );
+    }
+
+    #[test]
+    fn muted_streams_are_scheduled_but_not_sent() {
+        let mut c = AutopilotCore::new(Profile::px4(), AutopilotOptions::default());
+        let mut out = Vec::new();
+        c.mute(ids::HEARTBEAT);
+        for k in 0..3000 {
+            c.poll(k as f64 * 1e-3, &mut out);
+        }
+        assert!(out.iter().all(|(_, m)| m.message_id() != ids::HEARTBEAT));
+        assert_eq!(c.counters().muted_drops, 3);
+        c.unmute(ids::HEARTBEAT);
+        out.clear();
+        for k in 3000..5000 {
+            c.poll(k as f64 * 1e-3, &mut out);
+        }
+        let n = out
+            .iter()
+            .filter(|(_, m)| m.message_id() == ids::HEARTBEAT)
+            .count();
+        assert_eq!(n, 2);
     }
 }

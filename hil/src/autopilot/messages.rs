@@ -376,6 +376,20 @@ pub fn timesync(tc1: i64, ts1: i64, target_system: u8, target_component: u8) -> 
     })
 }
 
+/// STATUSTEXT of one chunk (`id` 0): `text` cut to its first 50 bytes, NUL-padded.
+pub fn statustext(severity: MavSeverity, text: &str) -> MavMessage {
+    let mut data = [0u8; 50];
+    let b = text.as_bytes();
+    let n = b.len().min(50);
+    data[..n].copy_from_slice(&b[..n]);
+    MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+        severity,
+        text: data.into(),
+        id: 0,
+        chunk_seq: 0,
+    })
+}
+
 /// COMMAND_ACK addressed to the command's sender.
 pub fn command_ack(
     command: MavCmd,

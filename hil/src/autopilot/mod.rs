@@ -41,7 +41,9 @@ pub mod world;
 pub use self::core::{AutopilotCore, AutopilotOptions, CoreCounters, AUTOPILOT_COMPONENT_ID};
 pub use bridge::{WhiskerBridge, BRIDGE_COMPONENT_ID};
 pub use messages::OdometryVelocityFrame;
-pub use mock::{MockAutopilot, MockConfig, MockError, Received};
+pub use mock::{
+    statustexts, MockAutopilot, MockBuilder, MockConfig, MockError, Received, ReceivedText,
+};
 pub use peer::{rate_of, rates_hz, Heard, Peer};
 pub use profile::{ids, Profile, ProfileKind, SrRates};
 pub use transport::Endpoint;

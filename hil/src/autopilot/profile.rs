@@ -215,6 +215,18 @@ impl Profile {
         self
     }
 
+    /// Every stream but HEARTBEAT off until requested (a PX4 whose `MAV_x_MODE` streams
+    /// nothing, or ArduPilot with `SRx_*` = 0): only what the daemon asks for with
+    /// MAV_CMD_SET_MESSAGE_INTERVAL flows. Interval 0 ("default") then means off too.
+    pub fn quiet(mut self) -> Self {
+        for s in &mut self.streams {
+            if s.id != ids::HEARTBEAT {
+                s.default_hz = 0.0;
+            }
+        }
+        self
+    }
+
     /// Sets the default rate of a stream the profile has; false if it has none.
     pub fn set_default_rate(&mut self, id: u32, hz: f64) -> bool {
         match self.streams.iter_mut().find(|s| s.id == id) {

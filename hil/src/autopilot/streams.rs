@@ -65,8 +65,49 @@ impl StreamTable {
         self.entries.iter().find(|e| e.id == id).map(|e| e.interval)
     }
 
-    /// Applies MAV_CMD_SET_MESSAGE_INTERVAL: `interval_us` −1 disables, 0 restores the
-    /// default, > 0 sets the interval. The stream is next due at `now`.
+    /// Sets a stream's interval: `None` off, `Some(s)` every `s` seconds (> 0, finite).
+    /// The stream is next due at `now`.
+    pub fn set_interval(
+        &mut self,
+        id: u32,
+        interval_s: Option<f64>,
+        now: f64,
+    ) -> Result<(), IntervalError> {
+        if let Some(s) = interval_s {
+            if !(s.is_finite() && s > 0.0) {
+                return Err(IntervalError::BadInterval((s * 1e6) as i64));
+            }
+        }
+        let e = self
+            .entries
+            .iter_mut()
+            .find(|e| e.id == id)
+            .ok_or(IntervalError::Unsupported(id))?;
+        e.interval = interval_s;
+        e.next_due = now;
+        Ok(())
+    }
+
+    /// Back to the profile's default rate for one stream; next due at `now`.
+    pub fn restore_default(&mut self, id: u32, now: f64) -> Result<(), IntervalError> {
+        let e = self
+            .entries
+            .iter_mut()
+            .find(|e| e.id == id)
+            .ok_or(IntervalError::Unsupported(id))?;
+        e.interval = e.default_interval;
+        e.next_due = now;
+        Ok(())
+    }
+
+    /// Whether the table has a stream for `id`.
+    pub fn has(&self, id: u32) -> bool {
+        self.entries.iter().any(|e| e.id == id)
+    }
+
+    /// Applies MAV_CMD_SET_MESSAGE_INTERVAL as the MAVLink spec words it: `interval_us`
+    /// −1 disables, 0 restores the default, > 0 sets the interval. The stream is next
+    /// due at `now`. (The profiles' own readings of param2 are in [`super::core`].)
     pub fn set_interval_us(
         &mut self,
         id: u32,

@@ -117,6 +117,11 @@ impl World {
         &self.sim
     }
 
+    /// The simulation, mutable (to add wind or touch on command).
+    pub fn sim_mut(&mut self) -> &mut Sim {
+        &mut self.sim
+    }
+
     /// The latest whisker truth per sensor (config order).
     pub fn whisker_readings(&self) -> &[WhiskerTruth] {
         self.sim.whisker_readings()
