@@ -11,6 +11,7 @@ pub mod i2c;
 pub mod imu;
 pub mod motor;
 pub mod odometry;
+pub mod recording;
 pub mod rng;
 pub mod scenario;
 pub mod sim;

@@ -1,30 +1,36 @@
 //! The `hil` command line: fly a scenario of the simulated world.
 //!
 //! ```text
-//! hil fly SCENARIO [--seed N]
+//! hil fly SCENARIO [--seed N] [--record FILE.tlog [--profile px4|ardupilot]]
 //! hil live SCENARIO [--autopilot ENDPOINT] [--profile px4|ardupilot] [--bridge] ...
 //! ```
 //!
 //! Fast mode: the world is stepped as fast as the CPU allows and a per-phase summary of the
-//! truth is printed.
+//! truth is printed. `--record` writes the flight as the daemon would have recorded it
+//! (`hil::recording`: the mock autopilot's streams, the daemon's stream requests, whisker
+//! readings, truth) to a `.tlog`.
 
 use anyhow::{bail, Context};
 use hil::scenario::Scenario;
 use hil::sim::{Sim, StepOutput};
 use hil::trajectory::Phase;
 
-const USAGE: &str = "usage: hil fly SCENARIO [--seed N]\n       hil live SCENARIO [--autopilot ENDPOINT] [--profile px4|ardupilot] [--bridge] [--seed N] [--truth] [--sr HZ] [--speed X] [--odometry-ned]";
+const USAGE: &str = "usage: hil fly SCENARIO [--seed N] [--record FILE.tlog [--profile px4|ardupilot]]\n       hil live SCENARIO [--autopilot ENDPOINT] [--profile px4|ardupilot] [--bridge] [--seed N] [--truth] [--sr HZ] [--speed X] [--odometry-ned]";
 
 /// Parsed command line of `hil fly`.
 #[derive(Debug, PartialEq)]
 struct FlyArgs {
     scenario: String,
     seed: Option<u64>,
+    record: Option<std::path::PathBuf>,
+    profile: hil::autopilot::ProfileKind,
 }
 
 fn parse_fly(args: &[String]) -> anyhow::Result<FlyArgs> {
     let mut scenario = None;
     let mut seed = None;
+    let mut record = None;
+    let mut profile = None;
     let mut it = args.iter();
     while let Some(a) = it.next() {
         match a.as_str() {
@@ -35,6 +41,13 @@ fn parse_fly(args: &[String]) -> anyhow::Result<FlyArgs> {
                         .with_context(|| format!("--seed: `{v}` is not a non-negative integer"))?,
                 );
             }
+            "--record" => {
+                record = Some(it.next().context("--record needs a file")?.into());
+            }
+            "--profile" => {
+                let v = it.next().context("--profile needs a value")?;
+                profile = Some(v.parse().map_err(anyhow::Error::msg)?);
+            }
             s if s.starts_with("--") => bail!("unknown option `{s}`\n{USAGE}"),
             s => {
                 if scenario.replace(s.to_string()).is_some() {
@@ -43,9 +56,14 @@ fn parse_fly(args: &[String]) -> anyhow::Result<FlyArgs> {
             }
         }
     }
+    if profile.is_some() && record.is_none() {
+        bail!("--profile applies to --record only\n{USAGE}");
+    }
     Ok(FlyArgs {
         scenario: scenario.context(USAGE)?,
         seed,
+        record,
+        profile: profile.unwrap_or(hil::autopilot::ProfileKind::Px4),
     })
 }
 
@@ -83,11 +101,23 @@ fn fly(a: &FlyArgs) -> anyhow::Result<()> {
         loaded.vehicle_file.display(),
         sim.seed()
     );
+    let mut recorder = match &a.record {
+        Some(path) => {
+            let w = whiskerd::record::TlogWriter::create(path, Default::default())?;
+            let mut opts = hil::recording::RecordingOptions::for_scenario(&loaded.scenario);
+            opts.profile = a.profile;
+            Some(hil::recording::FastRecorder::new(w, opts))
+        }
+        None => None,
+    };
     let wall = std::time::Instant::now();
     let mut phases: Vec<(Phase, PhaseStats)> = Vec::new();
     let (mut n_imu, mut n_odo, mut n_whisker) = (0u64, 0u64, 0u64);
     while !sim.finished() {
         let o: StepOutput = sim.step();
+        if let Some(r) = recorder.as_mut() {
+            r.record_step(&sim, &o)?;
+        }
         n_imu += o.imu.is_some() as u64;
         n_odo += o.odometry.is_some() as u64;
         n_whisker += o.whiskers_due as u64;
@@ -154,6 +184,30 @@ fn fly(a: &FlyArgs) -> anyhow::Result<()> {
         t.p_w.y,
         t.p_w.z
     );
+    if let Some(r) = recorder {
+        use mavlink::Message;
+        let counts = r.counts().clone();
+        let s = r.finish()?;
+        println!(
+            "recorded {} messages ({} bytes) to {}",
+            s.records,
+            s.bytes,
+            s.segments
+                .iter()
+                .map(|p| p.display().to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
+        for (id, n) in counts {
+            let name = whiskerd::dialect::MavMessage::default_message_from_id(id)
+                .map(|m| m.message_name())
+                .unwrap_or("?");
+            println!(
+                "  {name:<24} {n:>8}  ({:.1} Hz)",
+                n as f64 / sim.time().max(1e-9)
+            );
+        }
+    }
     Ok(())
 }
 
@@ -171,6 +225,7 @@ fn main() -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use hil::autopilot::ProfileKind::{ArduPilot, Px4};
 
     fn v(s: &[&str]) -> Vec<String> {
         s.iter().map(|x| x.to_string()).collect()
@@ -179,17 +234,33 @@ mod tests {
     #[test]
     fn cli_parsing_table() {
         let ok = [
-            (vec!["a.toml"], ("a.toml", None)),
-            (vec!["a.toml", "--seed", "7"], ("a.toml", Some(7))),
-            (vec!["--seed", "0", "b.toml"], ("b.toml", Some(0))),
+            (vec!["a.toml"], ("a.toml", None, None, Px4)),
+            (
+                vec!["a.toml", "--seed", "7"],
+                ("a.toml", Some(7), None, Px4),
+            ),
+            (
+                vec!["--seed", "0", "b.toml"],
+                ("b.toml", Some(0), None, Px4),
+            ),
+            (
+                vec!["a.toml", "--record", "f.tlog"],
+                ("a.toml", None, Some("f.tlog"), Px4),
+            ),
+            (
+                vec!["--record", "f.tlog", "--profile", "ardupilot", "a.toml"],
+                ("a.toml", None, Some("f.tlog"), ArduPilot),
+            ),
         ];
-        for (args, (sc, seed)) in ok {
+        for (args, (sc, seed, record, profile)) in ok {
             let p = parse_fly(&v(&args)).unwrap();
             assert_eq!(
                 p,
                 FlyArgs {
                     scenario: sc.into(),
-                    seed
+                    seed,
+                    record: record.map(Into::into),
+                    profile,
                 }
             );
         }
@@ -199,6 +270,15 @@ mod tests {
             (vec!["a.toml", "--seed", "-3"], "not a non-negative integer"),
             (vec!["a.toml", "--sed", "3"], "unknown option `--sed`"),
             (vec!["a.toml", "b.toml"], "more than one scenario"),
+            (vec!["a.toml", "--record"], "--record needs a file"),
+            (
+                vec!["a.toml", "--record", "f.tlog", "--profile", "inav"],
+                "unknown autopilot profile `inav`",
+            ),
+            (
+                vec!["a.toml", "--profile", "px4"],
+                "applies to --record only",
+            ),
         ];
         for (args, msg) in bad {
             let e = parse_fly(&v(&args)).unwrap_err().to_string();
