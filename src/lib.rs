@@ -14,5 +14,6 @@ pub mod lstm;
 pub mod model;
 pub mod pipeline;
 pub mod record;
+pub mod replay;
 pub mod sensor;
 pub mod sysid;

@@ -27,8 +27,11 @@ fn main() -> anyhow::Result<()> {
             Ok(())
         }
         Some("export") => export_cmd(&args[2..]),
+        Some("run") => run_cmd(&args[2..]),
+        Some("replay") => replay_cmd(&args[2..]),
         _ => anyhow::bail!(
-            "usage: whiskerd check-config FILE | sensors --config FILE | calibrate --config FILE [--out FILE]"
+            "usage: whiskerd run --config FILE | replay FILE.tlog... [--config FILE] [--out FILE] [--csv FILE] [--window S]\n       \
+             | check-config FILE | sensors --config FILE | calibrate --config FILE [--out FILE]"
         ),
     }
 }
@@ -62,3 +65,100 @@ fn export_cmd(args: &[String]) -> anyhow::Result<()> {
     );
     Ok(())
 }
+
+/// Logs to stderr, filtered by `RUST_LOG` (default `info`).
+fn init_logging() {
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
+/// `whiskerd run --config FILE`: the live daemon until SIGINT or SIGTERM.
+fn run_cmd(args: &[String]) -> anyhow::Result<()> {
+    use whiskerd::config::WhiskerSource;
+    init_logging();
+    let path = flag(args, "--config")?;
+    let cfg = whiskerd::config::Config::load(&path)?;
+    let mut ctx = whiskerd::daemon::RunContext::new(Some(path.clone()));
+    ctx.notifier = whiskerd::daemon::notify::Notifier::from_env().unwrap_or_else(|e| {
+        tracing::warn!(error = %e, "service notification disabled");
+        whiskerd::daemon::notify::Notifier::disabled()
+    });
+    ctx.offsets = whiskerd::sensor::cli::load_offsets(&cfg, &path)?;
+    if cfg.daemon.whisker_source == WhiskerSource::I2c {
+        let sampler =
+            whiskerd::sensor::cli::linux_sampler(&cfg, &ctx.offsets, ctx.clock.timebase())?;
+        ctx.sampler = Some(sampler.spawn(64).context("starting the whisker sampler")?);
+    }
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    let summary = rt.block_on(whiskerd::daemon::run(cfg, ctx, shutdown_signal()))?;
+    eprintln!(
+        "whiskerd: {} estimates, {} messages published, {} records in {:?}",
+        summary.pipeline.estimates, summary.published, summary.records, summary.recording
+    );
+    Ok(())
+}
+
+/// Completes on SIGINT or SIGTERM.
+async fn shutdown_signal() {
+    use tokio::signal::unix::{signal, SignalKind};
+    match signal(SignalKind::terminate()) {
+        Ok(mut term) => {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = term.recv() => {}
+            }
+        }
+        Err(e) => {
+            tracing::warn!(error = %e, "no SIGTERM handler: Ctrl-C only");
+            let _ = tokio::signal::ctrl_c().await;
+        }
+    }
+}
+
+/// `whiskerd replay FILE.tlog... [--config FILE] [--out FILE] [--csv FILE] [--window S]`.
+fn replay_cmd(args: &[String]) -> anyhow::Result<()> {
+    init_logging();
+    let mut files = Vec::new();
+    let mut config = std::path::PathBuf::from(DEFAULT_CONFIG);
+    let mut opts = whiskerd::replay::ReplayOptions::default();
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        let mut value = || {
+            it.next()
+                .map(std::path::PathBuf::from)
+                .with_context(|| format!("{a} needs a value"))
+        };
+        match a.as_str() {
+            "--config" => config = value()?,
+            "--out" => opts.out = Some(value()?),
+            "--csv" => opts.csv = Some(value()?),
+            "--window" => {
+                let v = value()?;
+                let s: f64 = v
+                    .to_string_lossy()
+                    .parse()
+                    .ok()
+                    .filter(|s: &f64| s.is_finite() && *s > 0.0)
+                    .with_context(|| format!("--window {}: not a positive number of seconds", v.display()))?;
+                opts.window_s = Some(s);
+            }
+            f if f.starts_with("--") => anyhow::bail!("replay: unknown option {f}"),
+            f => files.push(std::path::PathBuf::from(f)),
+        }
+    }
+    anyhow::ensure!(!files.is_empty(), "usage: whiskerd replay FILE.tlog... [--config FILE] [--out FILE] [--csv FILE] [--window S]");
+    let cfg = whiskerd::config::Config::load(&config)?;
+    let offsets = whiskerd::sensor::cli::load_offsets(&cfg, &config)?;
+    print!("{}", whiskerd::replay::command(&cfg, &offsets, &files, &opts)?);
+    Ok(())
+}
+
+/// The configuration `replay` uses without `--config`.
+const DEFAULT_CONFIG: &str = "config/hexarotor.toml";

@@ -1,5 +1,7 @@
-//! The live daemon (`whiskerd run`). On main so far: service notification ([`notify`]).
-//! The task wiring (links, sampler, pipeline, outputs, recording) waits for the link,
-//! dialect and record modules (see the `daemon-wip` branch).
+//! The live daemon (`whiskerd run`): links, whisker sampler, pipeline, outputs and recording
+//! ([`run`]), and service notification ([`notify`]).
 
 pub mod notify;
+pub mod run;
+
+pub use run::{run, DaemonClock, DaemonError, RunContext, RunSummary};

@@ -28,7 +28,9 @@
 //! explained by the drag model and the wind comes from drag alone, in 3-D.
 
 mod contact;
+pub mod frontend;
 pub mod lstm_source;
+pub mod publish;
 mod reorder;
 pub mod synthetic;
 pub mod types;

@@ -54,9 +54,11 @@ pub fn load_offsets(cfg: &Config, config_path: &Path) -> Result<Vec<[f64; 2]>, C
     }
 }
 
-fn linux_sampler(
+/// The sampler over the Linux I2C buses of `cfg` (opened here), timed by `timebase`.
+pub fn linux_sampler(
     cfg: &Config,
     offsets: &[[f64; 2]],
+    timebase: SystemTimebase,
 ) -> Result<Sampler<crate::sensor::bus::BusDevice<linux::I2cdev>, SystemTimebase>, CliError> {
     if cfg.whiskers.is_empty() {
         return Err(CliError::Usage("no [[whiskers]] configured".into()));
@@ -65,7 +67,7 @@ fn linux_sampler(
         cfg,
         offsets,
         |path| linux::open(path).map(SharedBus::new),
-        SystemTimebase::new(),
+        timebase,
     )?)
 }
 
@@ -122,7 +124,7 @@ pub fn calibrate(config_path: &Path, out: Option<PathBuf>) -> Result<PathBuf, Cl
             )
         })?;
     let zeros = vec![[0.0; 2]; cfg.whiskers.len()];
-    let mut sampler = linux_sampler(&cfg, &zeros)?;
+    let mut sampler = linux_sampler(&cfg, &zeros, SystemTimebase::new())?;
     println!(
         "calibrating {} whiskers: {} readings at {} Hz — keep the vehicle still, motors off",
         cfg.whiskers.len(),
@@ -225,7 +227,7 @@ pub fn format_readout(cfg: &Config, ev: &WhiskerEvent, rates_hz: &[f64]) -> Stri
 pub fn sensors(config_path: &Path) -> Result<(), CliError> {
     let cfg = Config::load(config_path)?;
     let offsets = load_offsets(&cfg, config_path)?;
-    let sampler = linux_sampler(&cfg, &offsets)?;
+    let sampler = linux_sampler(&cfg, &offsets, SystemTimebase::new())?;
     let handle = sampler
         .spawn(64)
         .map_err(|e| CliError::Thread(e.to_string()))?;

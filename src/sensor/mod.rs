@@ -5,6 +5,7 @@
 pub mod bus;
 pub mod cli;
 pub mod linux;
+pub mod message;
 pub mod mlx90393;
 pub mod sampler;
 pub mod settings;

@@ -46,6 +46,10 @@ impl SystemTimebase {
             start: Instant::now(),
         }
     }
+    /// With the given epoch (e.g. the daemon clock's, so sample times line up with it).
+    pub fn with_epoch(start: Instant) -> Self {
+        SystemTimebase { start }
+    }
     /// The epoch.
     pub fn epoch(&self) -> Instant {
         self.start

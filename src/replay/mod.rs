@@ -1,0 +1,349 @@
+//! `whiskerd replay`: the pipeline offline, from a `.tlog`, as fast as the CPU allows.
+//!
+//! Every record goes through the same [`FramePipeline`] as in the live daemon, with its
+//! recorded stamp: received frames and our own WHISKER_RAW readings as inputs, our own
+//! HEARTBEATs as advances of the arrival timeline, our other outputs skipped. So a replay
+//! of a live recording reproduces its AIRFLOW_ESTIMATE messages exactly. Estimates go to a `.tlog`
+//! (the messages the daemon publishes) and to CSV. With WHISKER_SIM_TRUTH in the recording
+//! the RMSE per quantity and axis is computed (whole run and per time window).
+
+use crate::config::Config;
+use crate::dialect::{self as d, MavMessage};
+use crate::link::timesync::ClockAligner;
+use crate::pipeline::frontend::{FramePipeline, RecordedRole};
+use crate::pipeline::publish::{airflow_message, Publisher};
+use crate::pipeline::{Output, Pipeline, PipelineError, Report};
+use crate::record::{Record, RecordError, TlogReader, TlogWriter, WriterOptions};
+use mavlink_core::MavHeader;
+use nalgebra::Vector3;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Errors of a replay.
+#[derive(Debug, thiserror::Error)]
+pub enum ReplayError {
+    /// Reading or writing a recording.
+    #[error(transparent)]
+    Record(#[from] RecordError),
+    /// The pipeline could not be built.
+    #[error(transparent)]
+    Pipeline(#[from] PipelineError),
+    /// Writing the CSV.
+    #[error("{path}: {source}")]
+    Io {
+        /// File.
+        path: PathBuf,
+        /// Error.
+        source: std::io::Error,
+    },
+}
+
+/// One truth sample on the pipeline timeline.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TruthSample {
+    /// Time [µs].
+    pub t_us: u64,
+    /// Wind NED [m/s].
+    pub v_wind_w: Vector3<f64>,
+    /// Relative airflow FRD [m/s].
+    pub v_air_b: Vector3<f64>,
+    /// Drag NED [N].
+    pub f_drag_w: Vector3<f64>,
+    /// Interaction force NED [N].
+    pub f_touch_w: Vector3<f64>,
+}
+
+/// The result of running the pipeline over records.
+#[derive(Debug, Clone, Default)]
+pub struct ReplayRun {
+    /// Every pipeline output in order.
+    pub outputs: Vec<Output>,
+    /// Truth samples found (aligned to the pipeline timeline).
+    pub truth: Vec<TruthSample>,
+    /// Records read.
+    pub records: u64,
+    /// System id of the daemon in the recording (from its own frames), if any.
+    pub own_system_id: Option<u8>,
+    /// The AIRFLOW_ESTIMATE messages the recording itself holds (published live).
+    pub recorded_estimates: Vec<d::AIRFLOW_ESTIMATE_DATA>,
+}
+
+impl ReplayRun {
+    /// The estimates.
+    pub fn reports(&self) -> Vec<Report> {
+        self.outputs
+            .iter()
+            .filter_map(|o| match o {
+                Output::Estimate(r) => Some(*r),
+                _ => None,
+            })
+            .collect()
+    }
+
+    /// The AIRFLOW_ESTIMATE messages the replay produces.
+    pub fn estimate_messages(&self) -> Vec<d::AIRFLOW_ESTIMATE_DATA> {
+        self.reports()
+            .iter()
+            .filter_map(|r| match airflow_message(r) {
+                MavMessage::AIRFLOW_ESTIMATE(m) => Some(m),
+                _ => None,
+            })
+            .collect()
+    }
+}
+
+fn v3(x: f32, y: f32, z: f32) -> Vector3<f64> {
+    Vector3::new(f64::from(x), f64::from(y), f64::from(z))
+}
+
+/// Runs the pipeline over `records` (in file order) for configuration `cfg`.
+pub fn run_records(
+    cfg: &Config,
+    offsets: &[[f64; 2]],
+    records: &[Record],
+) -> Result<ReplayRun, ReplayError> {
+    let own = cfg.daemon.component_id;
+    let mut feed = FramePipeline::new(cfg, Pipeline::new(cfg, offsets)?);
+    let mut run = ReplayRun::default();
+    let mut truth_clock = ClockAligner::default();
+    for r in records {
+        run.records += 1;
+        let sys = u8::try_from(r.header.system_id).unwrap_or(u8::MAX);
+        let comp = r.header.component_id;
+        if comp == own {
+            run.own_system_id.get_or_insert(sys);
+        }
+        if let MavMessage::WHISKER_SIM_TRUTH(m) = &r.message {
+            let rx = i64::try_from(r.timestamp_us).unwrap_or(i64::MAX);
+            let t = truth_clock.align(m.time_usec, rx).local_us;
+            run.truth.push(TruthSample {
+                t_us: t.max(0) as u64,
+                v_wind_w: v3(m.wind_n, m.wind_e, m.wind_d),
+                v_air_b: v3(m.v_air_x, m.v_air_y, m.v_air_z),
+                f_drag_w: v3(m.f_drag_n, m.f_drag_e, m.f_drag_d),
+                f_touch_w: v3(m.f_touch_n, m.f_touch_e, m.f_touch_d),
+            });
+        }
+        if feed.recorded(r.timestamp_us, sys, comp, &r.message) == RecordedRole::Output {
+            if let MavMessage::AIRFLOW_ESTIMATE(m) = &r.message {
+                run.recorded_estimates.push(m.clone());
+            }
+        }
+        run.outputs.extend(feed.drain_outputs());
+    }
+    feed.finish();
+    run.outputs.extend(feed.drain_outputs());
+    run.truth.sort_by_key(|t| t.t_us);
+    Ok(run)
+}
+
+/// Reads every record of the files (in order; rotated segments may be given together).
+pub fn read_files(files: &[PathBuf]) -> Result<Vec<Record>, ReplayError> {
+    let mut out = Vec::new();
+    for f in files {
+        let mut r = TlogReader::open(f)?;
+        while let Some(rec) = r.next_record()? {
+            out.push(rec);
+        }
+        let st = r.stats();
+        if !st.is_clean() {
+            tracing::warn!(file = %f.display(), stats = ?st, "recording had damaged or unknown records (skipped)");
+        }
+    }
+    Ok(out)
+}
+
+/// The quantities compared with truth.
+pub const QUANTITIES: [&str; 4] = ["v_air_b", "v_wind_w", "f_drag_w", "f_touch_w"];
+
+/// RMSE per quantity ([`QUANTITIES`] order) and axis over estimates with FILTER_OK in
+/// `[from_us, to_us)`; `None` without truth or estimates there. Truth is interpolated
+/// linearly to the estimate times.
+pub fn rmse(run: &ReplayRun, from_us: u64, to_us: u64) -> Option<([[f64; 3]; 4], usize)> {
+    let tr = &run.truth;
+    if tr.len() < 2 {
+        return None;
+    }
+    let mut sum = [[0.0; 3]; 4];
+    let mut n = 0usize;
+    for r in run.reports() {
+        if !r.is_ok() || r.t_us < from_us || r.t_us >= to_us {
+            continue;
+        }
+        let i = tr.partition_point(|x| x.t_us <= r.t_us);
+        if i == 0 || i == tr.len() {
+            continue;
+        }
+        let (a, b) = (&tr[i - 1], &tr[i]);
+        let w = if b.t_us > a.t_us {
+            (r.t_us - a.t_us) as f64 / (b.t_us - a.t_us) as f64
+        } else {
+            0.0
+        };
+        let lerp = |x: &Vector3<f64>, y: &Vector3<f64>| x + (y - x) * w;
+        let e = &r.estimate;
+        let errs = [
+            e.v_air_b.mean - lerp(&a.v_air_b, &b.v_air_b),
+            e.v_wind_w.mean - lerp(&a.v_wind_w, &b.v_wind_w),
+            e.f_drag_w.mean - lerp(&a.f_drag_w, &b.f_drag_w),
+            e.f_touch_w.mean - lerp(&a.f_touch_w, &b.f_touch_w),
+        ];
+        for (q, err) in errs.iter().enumerate() {
+            for k in 0..3 {
+                sum[q][k] += err[k] * err[k];
+            }
+        }
+        n += 1;
+    }
+    if n == 0 {
+        return None;
+    }
+    Some((sum.map(|q| q.map(|s| (s / n as f64).sqrt())), n))
+}
+
+/// Writes the estimate CSV (one row per estimate, truth interpolated where present).
+pub fn write_csv(run: &ReplayRun, path: &Path) -> Result<(), ReplayError> {
+    let io = |source| ReplayError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut w = std::io::BufWriter::new(std::fs::File::create(path).map_err(io)?);
+    let mut header = vec!["time_us".to_string(), "health".into(), "airflow_source".into()];
+    let names = ["v_wind_w", "v_air_b", "f_drag_w", "f_touch_w", "f_ext_w"];
+    let axes = |n: &str| -> [String; 3] {
+        if n == "v_air_b" {
+            [format!("{n}_x"), format!("{n}_y"), format!("{n}_z")]
+        } else {
+            [format!("{n}_n"), format!("{n}_e"), format!("{n}_d")]
+        }
+    };
+    for n in names {
+        header.extend(axes(n));
+        header.extend(axes(n).map(|a| format!("{a}_var")));
+    }
+    writeln!(w, "{}", header.join(",")).map_err(io)?;
+    for r in run.reports() {
+        let e = &r.estimate;
+        let mut row = vec![
+            r.t_us.to_string(),
+            r.health.to_string(),
+            (r.airflow_source as u8).to_string(),
+        ];
+        for q in [&e.v_wind_w, &e.v_air_b, &e.f_drag_w, &e.f_touch_w, &e.f_ext_w] {
+            row.extend(q.mean.iter().map(|x| x.to_string()));
+            row.extend(q.cov.diagonal().iter().map(|x| x.to_string()));
+        }
+        writeln!(w, "{}", row.join(",")).map_err(io)?;
+    }
+    w.flush().map_err(io)
+}
+
+/// Writes the messages the daemon would have published into a `.tlog`.
+pub fn write_tlog(run: &ReplayRun, cfg: &Config, path: &Path) -> Result<(), ReplayError> {
+    let mut w = TlogWriter::create(
+        path,
+        WriterOptions {
+            overwrite: true,
+            max_segment_bytes: None,
+            ..WriterOptions::default()
+        },
+    )?;
+    let mut p = Publisher::new();
+    let mut seq = 0u8;
+    let system_id = u32::from(cfg.daemon.system_id.or(run.own_system_id).unwrap_or(1));
+    for o in &run.outputs {
+        for m in p.messages(o) {
+            let h = MavHeader {
+                system_id,
+                component_id: cfg.daemon.component_id,
+                sequence: seq,
+            };
+            seq = seq.wrapping_add(1);
+            w.write_message(o.t_us(), h, &m)?;
+        }
+    }
+    w.finish()?;
+    Ok(())
+}
+
+/// Formats an RMSE table.
+pub fn format_rmse(table: &[[f64; 3]; 4], n: usize) -> String {
+    let mut s = format!("RMSE over {n} estimates      x/n      y/e      z/d\n");
+    for (q, row) in QUANTITIES.iter().zip(table) {
+        let unit = if q.starts_with('f') { "N  " } else { "m/s" };
+        s.push_str(&format!(
+            "  {q:<10} [{unit}]      {:8.3} {:8.3} {:8.3}\n",
+            row[0], row[1], row[2]
+        ));
+    }
+    s
+}
+
+/// Options of `whiskerd replay`.
+#[derive(Debug, Clone, Default)]
+pub struct ReplayOptions {
+    /// Estimates `.tlog` (default: `<input>.replay.tlog`).
+    pub out: Option<PathBuf>,
+    /// Estimates CSV (default: the `.tlog` path with `.csv`).
+    pub csv: Option<PathBuf>,
+    /// RMSE per window of this length [s], besides the whole run.
+    pub window_s: Option<f64>,
+}
+
+/// The `whiskerd replay` command: replays `files`, writes the outputs, prints a summary.
+pub fn command(
+    cfg: &Config,
+    offsets: &[[f64; 2]],
+    files: &[PathBuf],
+    opts: &ReplayOptions,
+) -> Result<String, ReplayError> {
+    let started = std::time::Instant::now();
+    let records = read_files(files)?;
+    let run = run_records(cfg, offsets, &records)?;
+    let wall = started.elapsed().as_secs_f64();
+    let out = opts
+        .out
+        .clone()
+        .unwrap_or_else(|| files[0].with_extension("replay.tlog"));
+    let csv = opts.csv.clone().unwrap_or_else(|| out.with_extension("csv"));
+    write_tlog(&run, cfg, &out)?;
+    write_csv(&run, &csv)?;
+    let reps = run.reports();
+    let span_s = match (records.first(), records.last()) {
+        (Some(a), Some(b)) => (b.timestamp_us.saturating_sub(a.timestamp_us)) as f64 * 1e-6,
+        _ => 0.0,
+    };
+    let mut s = format!(
+        "{} records, {} estimates ({} ok) over {:.1} s of flight in {:.2} s ({:.0}x real time)\nwrote {} and {}\n",
+        run.records,
+        reps.len(),
+        reps.iter().filter(|r| r.is_ok()).count(),
+        span_s,
+        wall,
+        if wall > 0.0 { span_s / wall } else { 0.0 },
+        out.display(),
+        csv.display()
+    );
+    if let Some((t, n)) = rmse(&run, 0, u64::MAX) {
+        s.push_str(&format_rmse(&t, n));
+        if let (Some(w), Some(first)) = (opts.window_s, run.truth.first()) {
+            let step = (w * 1e6) as u64;
+            let last = run.truth.last().map_or(first.t_us, |x| x.t_us);
+            let mut a = first.t_us;
+            while a < last && step > 0 {
+                if let Some((t, n)) = rmse(&run, a, a + step) {
+                    s.push_str(&format!(
+                        "window {:.1}-{:.1} s:\n",
+                        (a - first.t_us) as f64 * 1e-6,
+                        (a + step - first.t_us) as f64 * 1e-6
+                    ));
+                    s.push_str(&format_rmse(&t, n));
+                }
+                a += step;
+            }
+        }
+    } else {
+        s.push_str("no truth (WHISKER_SIM_TRUTH) in the recording: no RMSE\n");
+    }
+    Ok(s)
+}
