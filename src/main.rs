@@ -146,7 +146,9 @@ fn replay_cmd(args: &[String]) -> anyhow::Result<()> {
                     .parse()
                     .ok()
                     .filter(|s: &f64| s.is_finite() && *s > 0.0)
-                    .with_context(|| format!("--window {}: not a positive number of seconds", v.display()))?;
+                    .with_context(|| {
+                        format!("--window {}: not a positive number of seconds", v.display())
+                    })?;
                 opts.window_s = Some(s);
             }
             f if f.starts_with("--") => anyhow::bail!("replay: unknown option {f}"),
@@ -156,7 +158,10 @@ fn replay_cmd(args: &[String]) -> anyhow::Result<()> {
     anyhow::ensure!(!files.is_empty(), "usage: whiskerd replay FILE.tlog... [--config FILE] [--out FILE] [--csv FILE] [--window S]");
     let cfg = whiskerd::config::Config::load(&config)?;
     let offsets = whiskerd::sensor::cli::load_offsets(&cfg, &config)?;
-    print!("{}", whiskerd::replay::command(&cfg, &offsets, &files, &opts)?);
+    print!(
+        "{}",
+        whiskerd::replay::command(&cfg, &offsets, &files, &opts)?
+    );
     Ok(())
 }
 

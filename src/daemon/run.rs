@@ -196,7 +196,7 @@ pub fn autopilot_link_config(cfg: &Config, clock: &DaemonClock) -> Result<LinkCo
     lc.component_id = dc.component_id;
     lc.decoder = decoder_config(cfg);
     lc.forward_frames = true;
-    lc.epoch = clock.epoch();
+    lc.epoch = tokio::time::Instant::from_std(clock.epoch());
     Ok(lc)
 }
 
@@ -328,7 +328,9 @@ impl Core {
                 }
             }
             match o {
-                Output::Contact { active, f_touch_w, .. } => tracing::warn!(
+                Output::Contact {
+                    active, f_touch_w, ..
+                } => tracing::warn!(
                     active,
                     f_touch_n = f_touch_w.x,
                     f_touch_e = f_touch_w.y,
@@ -413,7 +415,7 @@ pub async fn run(
     for ep in output_cfgs {
         let mut lc = LinkConfig::output(ep, identity.clone());
         lc.component_id = dc.component_id;
-        lc.epoch = clock.epoch();
+        lc.epoch = tokio::time::Instant::from_std(clock.epoch());
         let h = link::spawn(lc);
         fanout.add(h.sender());
         outputs.push(h);

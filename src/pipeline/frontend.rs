@@ -148,12 +148,20 @@ impl Frontend {
             && self.whisker_source == WhiskerSource::Mavlink
             && comp == self.bridge_component
             && self.autopilot.is_some_and(|(s, _)| s == sys);
-        let from_own = is_whisker
-            && self.whisker_source == WhiskerSource::I2c
-            && comp == self.own_component;
+        let from_own =
+            is_whisker && self.whisker_source == WhiskerSource::I2c && comp == self.own_component;
         if from_own {
             if let MavMessage::WHISKER_RAW(m) = msg {
-                self.whisker(rx_unix_us, m.time_usec, m.time_usec, true, m.sensor_id, m.status.bits(), [m.bx, m.by, m.bz], out);
+                self.whisker(
+                    rx_unix_us,
+                    m.time_usec,
+                    m.time_usec,
+                    true,
+                    m.sensor_id,
+                    m.status.bits(),
+                    [m.bx, m.by, m.bz],
+                    out,
+                );
             }
             return;
         }
@@ -189,8 +197,21 @@ impl Frontend {
                 InputKind::Motors(MotorPwm { pwm_us })
             }
             InputEvent::Whisker(w) => {
-                let b = [w.b_chip_ut.x as f32, w.b_chip_ut.y as f32, w.b_chip_ut.z as f32];
-                self.whisker(rx_unix_us, w.remote_time_us, t, false, w.sensor_id, w.status, b, out);
+                let b = [
+                    w.b_chip_ut.x as f32,
+                    w.b_chip_ut.y as f32,
+                    w.b_chip_ut.z as f32,
+                ];
+                self.whisker(
+                    rx_unix_us,
+                    w.remote_time_us,
+                    t,
+                    false,
+                    w.sensor_id,
+                    w.status,
+                    b,
+                    out,
+                );
                 return;
             }
         };

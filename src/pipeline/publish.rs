@@ -79,10 +79,7 @@ impl Publisher {
                 active, f_touch_w, ..
             } => {
                 let text = if *active {
-                    format!(
-                        "whiskerd: contact detected, {:.1} N",
-                        f_touch_w.norm()
-                    )
+                    format!("whiskerd: contact detected, {:.1} N", f_touch_w.norm())
                 } else {
                     "whiskerd: contact ended".to_string()
                 };
@@ -108,7 +105,8 @@ impl Publisher {
                 } else {
                     d::MavSeverity::MAV_SEVERITY_INFO
                 };
-                self.text.build(sev, &format!("whiskerd: {}", parts.join("; ")))
+                self.text
+                    .build(sev, &format!("whiskerd: {}", parts.join("; ")))
             }
         }
     }

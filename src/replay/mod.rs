@@ -41,8 +41,10 @@ pub enum ReplayError {
 /// One truth sample on the pipeline timeline.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TruthSample {
-    /// Time [µs].
+    /// Time on the pipeline timeline [UNIX µs].
     pub t_us: u64,
+    /// The simulator's own time of the sample (WHISKER_SIM_TRUTH.time_usec) [µs].
+    pub sim_time_us: u64,
     /// Wind NED [m/s].
     pub v_wind_w: Vector3<f64>,
     /// Relative airflow FRD [m/s].
@@ -118,6 +120,7 @@ pub fn run_records(
             let t = truth_clock.align(m.time_usec, rx).local_us;
             run.truth.push(TruthSample {
                 t_us: t.max(0) as u64,
+                sim_time_us: m.time_usec,
                 v_wind_w: v3(m.wind_n, m.wind_e, m.wind_d),
                 v_air_b: v3(m.v_air_x, m.v_air_y, m.v_air_z),
                 f_drag_w: v3(m.f_drag_n, m.f_drag_e, m.f_drag_d),
@@ -208,7 +211,11 @@ pub fn write_csv(run: &ReplayRun, path: &Path) -> Result<(), ReplayError> {
         source,
     };
     let mut w = std::io::BufWriter::new(std::fs::File::create(path).map_err(io)?);
-    let mut header = vec!["time_us".to_string(), "health".into(), "airflow_source".into()];
+    let mut header = vec![
+        "time_us".to_string(),
+        "health".into(),
+        "airflow_source".into(),
+    ];
     let names = ["v_wind_w", "v_air_b", "f_drag_w", "f_touch_w", "f_ext_w"];
     let axes = |n: &str| -> [String; 3] {
         if n == "v_air_b" {
@@ -229,7 +236,13 @@ pub fn write_csv(run: &ReplayRun, path: &Path) -> Result<(), ReplayError> {
             r.health.to_string(),
             (r.airflow_source as u8).to_string(),
         ];
-        for q in [&e.v_wind_w, &e.v_air_b, &e.f_drag_w, &e.f_touch_w, &e.f_ext_w] {
+        for q in [
+            &e.v_wind_w,
+            &e.v_air_b,
+            &e.f_drag_w,
+            &e.f_touch_w,
+            &e.f_ext_w,
+        ] {
             row.extend(q.mean.iter().map(|x| x.to_string()));
             row.extend(q.cov.diagonal().iter().map(|x| x.to_string()));
         }
@@ -305,7 +318,10 @@ pub fn command(
         .out
         .clone()
         .unwrap_or_else(|| files[0].with_extension("replay.tlog"));
-    let csv = opts.csv.clone().unwrap_or_else(|| out.with_extension("csv"));
+    let csv = opts
+        .csv
+        .clone()
+        .unwrap_or_else(|| out.with_extension("csv"));
     write_tlog(&run, cfg, &out)?;
     write_csv(&run, &csv)?;
     let reps = run.reports();

@@ -1,0 +1,320 @@
+//! The daemon against the mock autopilot, over UDP loopback, in real time (issue 5):
+//! PX4 profile with the whisker bridge out of process (WHISKER_RAW from component 158),
+//! ArduPilot profile with the emulated I2C bus read in process by the daemon's sampler.
+//!
+//! The scenario (`hil/scenarios/daemon_check.toml`, 27 s): hover, 3.6 m/s of blower wind
+//! from t = 8 s, a 3.5 N pull ramped in over t = 16-18 s. Each run checks: streams were
+//! requested and acknowledged, the daemon's HEARTBEAT identity, the outputs the mock
+//! received (rates, contents), the estimates against the truth per phase, the contact
+//! STATUSTEXT, and that `replay` of the daemon's recording reproduces every
+//! AIRFLOW_ESTIMATE it published, bit for bit.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use hil::autopilot::{Endpoint, MockAutopilot, MockConfig, Profile, Received, SrRates, World};
+use hil::scenario::Scenario;
+use nalgebra::Vector3;
+use whiskerd::config::{Config, WhiskerSource};
+use whiskerd::daemon::{run, RunContext, RunSummary};
+use whiskerd::dialect::{self as d, MavMessage};
+use whiskerd::pipeline::{health, Report};
+use whiskerd::replay::{self, ReplayRun};
+use whiskerd::sensor::bus::SharedBus;
+use whiskerd::sensor::sampler::Sampler;
+
+/// Simulated seconds flown.
+const FLIGHT_S: f64 = 27.0;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A UDP port that was free a moment ago.
+fn free_udp_port() -> u16 {
+    let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    s.local_addr().unwrap().port()
+}
+
+struct Outcome {
+    reports: Vec<Report>,
+    summary: RunSummary,
+    received: Vec<Received>,
+    replayed: ReplayRun,
+    mock_system_id: u8,
+}
+
+fn fly(profile: Profile, source: WhiskerSource, tag: &str) -> Outcome {
+    let loaded = Scenario::load(root().join("hil/scenarios/daemon_check.toml")).unwrap();
+    let mut world = World::new(&loaded.scenario, &loaded.vehicle, None).unwrap();
+    let bus = if source == WhiskerSource::I2c {
+        world.take_bus()
+    } else {
+        None
+    };
+    // As PX4's onboard link and a companion computer are usually set up: the autopilot
+    // sends to the daemon's UDP port, the daemon answers to where the datagrams came from.
+    let port = free_udp_port();
+    let mut mc = MockConfig::new(Endpoint::UdpOut(format!("127.0.0.1:{port}")), profile);
+    mc.bridge = source == WhiskerSource::Mavlink;
+    mc.options.truth_rate_hz = Some(50.0);
+
+    let mut cfg = Config::load(root().join("config/hexarotor.toml")).unwrap();
+    let dir = std::env::temp_dir().join(format!("whiskerd-live-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    cfg.daemon.autopilot = format!("udpin:127.0.0.1:{port}");
+    cfg.daemon.whisker_source = source;
+    cfg.daemon.record_dir = Some(dir.clone());
+
+    let mut ctx = RunContext::new(None);
+    ctx.status_period = None;
+    ctx.offsets = vec![[0.0; 2]; cfg.whiskers.len()];
+    if source == WhiskerSource::I2c {
+        let mut bus = bus;
+        let sampler = Sampler::from_config(
+            &cfg,
+            &ctx.offsets,
+            |_path| bus.take().map(SharedBus::new).ok_or("bus already taken"),
+            ctx.clock.timebase(),
+        )
+        .unwrap();
+        ctx.sampler = Some(sampler.spawn(64).unwrap());
+    }
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+    ctx.estimates = Some(tx);
+    let mock = MockAutopilot::start(mc, world, &loaded.vehicle).unwrap();
+
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let flight = Duration::from_secs_f64(FLIGHT_S);
+    let summary = rt
+        .block_on(run(cfg.clone(), ctx, async move {
+            tokio::time::sleep(flight).await;
+        }))
+        .unwrap();
+    let mock_system_id = mock.system_id();
+    let received = mock.received();
+    mock.stop();
+    let mut reports = Vec::new();
+    while let Ok(r) = rx.try_recv() {
+        reports.push(r);
+    }
+    let records = replay::read_files(&summary.recording).unwrap();
+    let replayed = replay::run_records(&cfg, &[[0.0; 2]; 4], &records).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    Outcome {
+        reports,
+        summary,
+        received,
+        replayed,
+        mock_system_id,
+    }
+}
+
+/// Max error norm over the horizontal (x, y) components of estimate vs truth for reports
+/// in the sim-time window [a, b] s, with the number of reports compared.
+fn phase_errors(o: &Outcome, a: f64, b: f64) -> PhaseErrors {
+    let truth = &o.replayed.truth;
+    let mut e = PhaseErrors::default();
+    for r in o.reports.iter().filter(|r| r.is_ok()) {
+        let i = truth.partition_point(|t| t.t_us <= r.t_us);
+        if i == 0 || i >= truth.len() {
+            continue;
+        }
+        let t = &truth[i - 1];
+        let sim_s = t.sim_time_us as f64 * 1e-6;
+        if sim_s < a || sim_s > b {
+            continue;
+        }
+        let est = &r.estimate;
+        e.n += 1;
+        e.wind = e.wind.max((est.v_wind_w.mean - t.v_wind_w).norm());
+        e.touch = e.touch.max((est.f_touch_w.mean - t.f_touch_w).norm());
+        e.drag = e.drag.max((est.f_drag_w.mean - t.f_drag_w).norm());
+        e.wind_mean_err += (est.v_wind_w.mean - t.v_wind_w) / 1.0;
+        e.touch_mean_err += est.f_touch_w.mean - t.f_touch_w;
+        e.drag_mean_err += est.f_drag_w.mean - t.f_drag_w;
+        e.wind_truth = t.v_wind_w;
+        e.touch_truth = t.f_touch_w;
+    }
+    if e.n > 0 {
+        let n = e.n as f64;
+        e.wind_mean_err /= n;
+        e.touch_mean_err /= n;
+        e.drag_mean_err /= n;
+    }
+    e
+}
+
+#[derive(Debug, Default)]
+struct PhaseErrors {
+    n: usize,
+    wind: f64,
+    touch: f64,
+    drag: f64,
+    wind_truth: Vector3<f64>,
+    touch_truth: Vector3<f64>,
+    wind_mean_err: Vector3<f64>,
+    touch_mean_err: Vector3<f64>,
+    drag_mean_err: Vector3<f64>,
+}
+
+fn received_of(o: &Outcome, id: u32) -> Vec<&Received> {
+    use mavlink_core::Message;
+    o.received
+        .iter()
+        .filter(|r| r.message.message_id() == id)
+        .collect()
+}
+
+fn statustexts(o: &Outcome) -> Vec<String> {
+    o.received
+        .iter()
+        .filter_map(|r| match &r.message {
+            MavMessage::STATUSTEXT(s) => {
+                let b: &[u8] = &s.text[..];
+                let end = b.iter().position(|&c| c == 0).unwrap_or(b.len());
+                Some(String::from_utf8_lossy(&b[..end]).into_owned())
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+fn check(o: &Outcome) {
+    // Identity: our HEARTBEAT as an onboard controller, component 191, the autopilot's
+    // system id, about 1 Hz.
+    let hb: Vec<_> = o
+        .received
+        .iter()
+        .filter(|r| matches!(r.message, MavMessage::HEARTBEAT(_)))
+        .collect();
+    assert!(
+        hb.len() >= (FLIGHT_S as usize) - 3,
+        "{} heartbeats",
+        hb.len()
+    );
+    for r in &hb {
+        assert_eq!(r.header.component_id, 191);
+        assert_eq!(r.header.system_id, u32::from(o.mock_system_id));
+        let MavMessage::HEARTBEAT(h) = &r.message else {
+            unreachable!()
+        };
+        assert_eq!(h.mavtype, d::MavType::MAV_TYPE_ONBOARD_CONTROLLER);
+    }
+    // Streams were requested.
+    let cmds = received_of(o, 76); // COMMAND_LONG
+    assert!(
+        cmds.iter()
+            .any(|r| matches!(&r.message, MavMessage::COMMAND_LONG(c)
+            if c.command == d::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL)),
+        "no SET_MESSAGE_INTERVAL"
+    );
+    // Outputs at 10 Hz on the event timeline.
+    let n_est = received_of(o, d::AIRFLOW_ESTIMATE_ID).len() as f64;
+    let n_wind = received_of(o, 231).len() as f64; // WIND_COV
+    assert!(
+        n_est > 8.0 * (FLIGHT_S - 4.0),
+        "{n_est} AIRFLOW_ESTIMATE in {FLIGHT_S} s"
+    );
+    assert!(
+        n_wind > 8.0 * (FLIGHT_S - 5.0),
+        "{n_wind} WIND_COV in {FLIGHT_S} s"
+    );
+    for r in received_of(o, 250) {
+        let MavMessage::DEBUG_VECT(v) = &r.message else {
+            unreachable!()
+        };
+        let name: &[u8] = &v.name[..];
+        assert!(
+            [&b"F_TOUCH"[..], b"F_DRAG", b"V_AIR"]
+                .iter()
+                .any(|n| name.starts_with(n)),
+            "DEBUG_VECT {:?}",
+            String::from_utf8_lossy(name)
+        );
+    }
+    assert_eq!(o.summary.link.rx_crc_errors, 0);
+    assert_eq!(o.summary.link.events_dropped, 0);
+
+    // Estimates vs truth, by phase (sim time). Tolerances: the max error norm over every
+    // 10 Hz estimate in the window; the truth has turbulence (10 %) the filter smooths.
+    let hover = phase_errors(o, 6.0, 8.0);
+    let wind = phase_errors(o, 13.0, 16.0);
+    let pull = phase_errors(o, 21.0, FLIGHT_S - 1.0);
+    eprintln!("hover {hover:?}\nwind {wind:?}\npull {pull:?}");
+    assert!(hover.n >= 15 && wind.n >= 25 && pull.n >= 30);
+    // Horizontal wind (what WIND_COV users steer by) and the touch force are checked
+    // tightly. The vertical wind is not: the estimator's whisker model has no propeller-wash
+    // term yet (issue 7), and the truth's wash at the guard whiskers reads as ~1 m/s of
+    // vertical wind in hover.
+    let xy = |v: &Vector3<f64>| v.xy().norm();
+    assert!(xy(&hover.wind_mean_err) < 0.5 && hover.touch < 0.6, "hover {hover:?}");
+    assert!(hover.wind_mean_err.z.abs() < 1.3, "hover {hover:?}");
+    assert!(wind.wind_truth.norm() > 3.0, "blowers off? {wind:?}");
+    assert!(xy(&wind.wind_mean_err) < 0.6 && wind.touch < 0.6, "wind {wind:?}");
+    assert!(xy(&wind.drag_mean_err) < 0.45, "wind drag {wind:?}");
+    assert!(pull.touch_truth.norm() > 3.4, "no pull? {pull:?}");
+    assert!(xy(&pull.wind_mean_err) < 0.6 && pull.touch < 0.6, "pull {pull:?}");
+
+    // Contact reported once the pull passes the 2 N threshold.
+    let texts = statustexts(o);
+    assert!(
+        texts.iter().any(|t| t.contains("contact detected")),
+        "STATUSTEXTs: {texts:?}"
+    );
+    let contact = o
+        .reports
+        .iter()
+        .rev()
+        .take(10)
+        .all(|r| r.health & health::CONTACT != 0);
+    assert!(contact, "CONTACT bit not set at the end");
+
+    // Replay reproduces every AIRFLOW_ESTIMATE the daemon published, exactly.
+    let recorded = &o.replayed.recorded_estimates;
+    let replayed = o.replayed.estimate_messages();
+    assert!(recorded.len() as f64 > 8.0 * (FLIGHT_S - 4.0));
+    let mut matched = 0;
+    for m in recorded {
+        let r = replayed
+            .iter()
+            .find(|x| x.time_usec == m.time_usec)
+            .unwrap_or_else(|| panic!("no replayed estimate at {}", m.time_usec));
+        // Byte-exact (NaN fields of estimates before initialization compare unequal).
+        let bytes = |x: &d::AIRFLOW_ESTIMATE_DATA| {
+            whiskerd::link::framing::encode_v2(
+                mavlink_core::MavHeader::default(),
+                &MavMessage::AIRFLOW_ESTIMATE(x.clone()),
+            )
+        };
+        assert_eq!(bytes(r), bytes(m), "replay differs at {}: {r:?} vs {m:?}", m.time_usec);
+        matched += 1;
+    }
+    assert_eq!(matched, recorded.len());
+}
+
+#[test]
+fn px4_with_whisker_bridge() {
+    let o = fly(Profile::px4(), WhiskerSource::Mavlink, "px4");
+    check(&o);
+    assert!(o.summary.frontend.inputs > 0);
+}
+
+#[test]
+fn ardupilot_with_in_process_i2c() {
+    let o = fly(
+        Profile::ardupilot_with(SrRates::uniform(0.0)),
+        WhiskerSource::I2c,
+        "ardupilot",
+    );
+    check(&o);
+    // 50 Hz sampling in process.
+    assert!(
+        o.summary.whisker_cycles as f64 > 45.0 * FLIGHT_S,
+        "{} whisker cycles",
+        o.summary.whisker_cycles
+    );
+}
