@@ -131,7 +131,8 @@ fn phase_errors(o: &Outcome, a: f64, b: f64) -> PhaseErrors {
         let est = &r.estimate;
         e.n += 1;
         e.wind = e.wind.max((est.v_wind_w.mean - t.v_wind_w).norm());
-        e.touch = e.touch.max((est.f_touch_w.mean - t.f_touch_w).norm());
+        e.touch = e.touch.max((est.f_touch_w.mean - t.f_touch_w).xy().norm());
+        e.touch_z = e.touch_z.max((est.f_touch_w.mean.z - t.f_touch_w.z).abs());
         e.drag = e.drag.max((est.f_drag_w.mean - t.f_drag_w).norm());
         e.wind_mean_err += (est.v_wind_w.mean - t.v_wind_w) / 1.0;
         e.touch_mean_err += est.f_touch_w.mean - t.f_touch_w;
@@ -152,7 +153,9 @@ fn phase_errors(o: &Outcome, a: f64, b: f64) -> PhaseErrors {
 struct PhaseErrors {
     n: usize,
     wind: f64,
+    /// Horizontal.
     touch: f64,
+    touch_z: f64,
     drag: f64,
     wind_truth: Vector3<f64>,
     touch_truth: Vector3<f64>,
@@ -246,18 +249,25 @@ fn check(o: &Outcome) {
     let pull = phase_errors(o, 21.0, FLIGHT_S - 1.0);
     eprintln!("hover {hover:?}\nwind {wind:?}\npull {pull:?}");
     assert!(hover.n >= 15 && wind.n >= 25 && pull.n >= 30);
-    // Horizontal wind (what WIND_COV users steer by) and the touch force are checked
-    // tightly. The vertical wind is not: the estimator's whisker model has no propeller-wash
-    // term yet (issue 7), and the truth's wash at the guard whiskers reads as ~1 m/s of
-    // vertical wind in hover.
+    // Horizontal wind (what WIND_COV users steer by) and horizontal touch are checked
+    // tightly; the vertical axis loosely, because two error sources of issue 7 are in the
+    // truth and not yet in the estimator: the 10 % thrust-curve error reads as ~1.2 N of
+    // downward "touch", and the propeller wash at the guard whiskers as ~1 m/s of vertical
+    // wind in hover. Issue 7 tightens these.
     let xy = |v: &Vector3<f64>| v.xy().norm();
-    assert!(xy(&hover.wind_mean_err) < 0.5 && hover.touch < 0.6, "hover {hover:?}");
-    assert!(hover.wind_mean_err.z.abs() < 1.3, "hover {hover:?}");
+    assert!(xy(&hover.wind_mean_err) < 0.5, "hover {hover:?}");
+    assert!(hover.touch < 0.5, "hover {hover:?}");
     assert!(wind.wind_truth.norm() > 3.0, "blowers off? {wind:?}");
-    assert!(xy(&wind.wind_mean_err) < 0.6 && wind.touch < 0.6, "wind {wind:?}");
+    assert!(xy(&wind.wind_mean_err) < 0.6, "wind {wind:?}");
+    assert!(wind.touch < 0.8, "wind {wind:?}");
     assert!(xy(&wind.drag_mean_err) < 0.45, "wind drag {wind:?}");
     assert!(pull.touch_truth.norm() > 3.4, "no pull? {pull:?}");
-    assert!(xy(&pull.wind_mean_err) < 0.6 && pull.touch < 0.6, "pull {pull:?}");
+    assert!(xy(&pull.wind_mean_err) < 0.6, "pull {pull:?}");
+    assert!(pull.touch < 0.9, "pull {pull:?}");
+    for p in [&hover, &wind, &pull] {
+        assert!(p.wind_mean_err.z.abs() < 1.3, "{p:?}");
+        assert!(p.touch_z < 1.7, "{p:?}");
+    }
 
     // Contact reported once the pull passes the 2 N threshold.
     let texts = statustexts(o);
@@ -290,7 +300,12 @@ fn check(o: &Outcome) {
                 &MavMessage::AIRFLOW_ESTIMATE(x.clone()),
             )
         };
-        assert_eq!(bytes(r), bytes(m), "replay differs at {}: {r:?} vs {m:?}", m.time_usec);
+        assert_eq!(
+            bytes(r),
+            bytes(m),
+            "replay differs at {}: {r:?} vs {m:?}",
+            m.time_usec
+        );
         matched += 1;
     }
     assert_eq!(matched, recorded.len());

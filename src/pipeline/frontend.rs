@@ -165,7 +165,8 @@ impl Frontend {
             }
             return;
         }
-        if !(from_autopilot && !is_whisker) && !from_bridge {
+        let accepted = from_bridge || (from_autopilot && !is_whisker);
+        if !accepted {
             self.counters.ignored_source += 1;
             return;
         }
