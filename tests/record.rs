@@ -201,6 +201,22 @@ fn rotation_by_size_keeps_every_record_in_order() {
         }
     }
     assert_eq!(next, n as u64);
+    // The segments read as one recording.
+    let mut r = TlogReader::open_segments(&s.segments).unwrap();
+    let all: Vec<_> = r.by_ref().collect::<Result<_, _>>().unwrap();
+    assert!(r.stats().is_clean());
+    assert_eq!(all.len(), n as usize);
+    assert!(all
+        .iter()
+        .enumerate()
+        .all(|(i, rec)| rec.timestamp_us == i as u64));
+    // A missing segment is an error naming it, before anything is read.
+    let missing = d.join("log.9.tlog");
+    let err = TlogReader::open_segments(&[p.clone(), missing.clone()]).unwrap_err();
+    assert!(
+        matches!(&err, RecordError::Io { path, .. } if *path == missing),
+        "{err}"
+    );
     std::fs::remove_dir_all(&d).unwrap();
 }
 

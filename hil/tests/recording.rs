@@ -4,7 +4,8 @@
 //! determinism.
 
 use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::ffi::OsStr;
+use std::path::{Path, PathBuf};
 
 use hil::autopilot::ids;
 use hil::recording::{record_flight, FastRecorder, RecordingOptions, DAEMON_COMPONENT};
@@ -323,5 +324,56 @@ fn same_seed_same_bytes() {
     }
     assert!(files[0].len() > 10_000);
     assert!(files[0] == files[1], "two recordings of one seed differ");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[path = "../../tests/gcs/pytest.rs"]
+mod pytest;
+
+#[test]
+fn pymavlink_decodes_a_hil_recording() {
+    if !pytest::available() {
+        return;
+    }
+    let dir = tmp("pymavlink");
+    let scenario = Scenario::from_toml_str(SCENARIO, "rec.toml").unwrap();
+    let mut sim = Sim::new(&scenario, &vehicle(), None).unwrap();
+    let path = dir.join("hil.tlog");
+    let opts = RecordingOptions::for_scenario(&scenario);
+    let epoch = opts.epoch_us;
+    let w = TlogWriter::create(&path, WriterOptions::default()).unwrap();
+    let (_, counts) = record_flight(&mut sim, w, opts, Some(2.0)).unwrap();
+    // Counts by message name, as pymavlink names them.
+    let by_name: BTreeMap<&str, u64> = counts
+        .iter()
+        .map(|(id, n)| {
+            let name = MavMessage::default_message_from_id(*id)
+                .unwrap()
+                .message_name();
+            (name, *n)
+        })
+        .collect();
+    let json = format!(
+        "{{{}}}",
+        by_name
+            .iter()
+            .map(|(k, v)| format!("\"{k}\": {v}"))
+            .collect::<Vec<_>>()
+            .join(", ")
+    );
+    let counts_file = dir.join("counts.json");
+    std::fs::write(&counts_file, json).unwrap();
+    let epoch_s = epoch.to_string();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    pytest::run(
+        root,
+        "tests/gcs/test_hil_tlog.py",
+        &[
+            ("WHISKERD_HIL_TLOG", path.as_os_str()),
+            ("WHISKERD_HIL_COUNTS", counts_file.as_os_str()),
+            ("WHISKERD_HIL_EPOCH_US", OsStr::new(&epoch_s)),
+        ],
+        1,
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -10,6 +10,7 @@
 //!   rotation and a flush policy (see [`WriterOptions`]).
 //! - [`TlogReader`]: iterate records; corrupt frames, bad CRCs, unknown message ids and a
 //!   truncated tail are skipped and counted in [`ReadStats`], never a panic.
+//!   [`TlogReader::open_segments`] reads a rotated recording as one.
 //! - [`export`]: `whiskerd export FILE.tlog --csv DIR`, one CSV per message type.
 
 mod error;
@@ -19,7 +20,7 @@ mod reader;
 mod writer;
 
 pub use error::RecordError;
-pub use reader::{RawRecord, ReadStats, Record, TlogReader};
+pub use reader::{RawRecord, ReadStats, Record, Segments, TlogReader};
 pub use writer::{segment_path, RecordingSummary, TlogWriter, WriterOptions};
 
 /// Microseconds since the UNIX epoch, from the system clock (0 if the clock is before 1970).

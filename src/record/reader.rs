@@ -132,6 +132,15 @@ pub struct TlogReader<R> {
     stats: ReadStats,
 }
 
+impl<R> std::fmt::Debug for TlogReader<R> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TlogReader")
+            .field("source", &self.source)
+            .field("stats", &self.stats)
+            .finish_non_exhaustive()
+    }
+}
+
 impl TlogReader<BufReader<File>> {
     /// Opens a `.tlog` file.
     pub fn open(path: impl AsRef<Path>) -> Result<Self, RecordError> {
@@ -139,6 +148,46 @@ impl TlogReader<BufReader<File>> {
         let file = File::open(path).map_err(|e| RecordError::io(path, e))?;
         let mut r = Self::new(BufReader::new(file));
         r.source = path.to_path_buf();
+        Ok(r)
+    }
+}
+
+/// The segments of a rotated recording read as one stream (records never span segments,
+/// so their concatenation is a valid `.tlog`). All files are opened up front, so a
+/// missing segment is an error at [`TlogReader::open_segments`], not halfway through.
+#[derive(Debug)]
+pub struct Segments {
+    files: std::collections::VecDeque<(PathBuf, BufReader<File>)>,
+}
+
+impl Read for Segments {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        while let Some((_, f)) = self.files.front_mut() {
+            let n = f.read(buf)?;
+            if n > 0 || buf.is_empty() {
+                return Ok(n);
+            }
+            self.files.pop_front();
+        }
+        Ok(0)
+    }
+}
+
+impl TlogReader<Segments> {
+    /// Opens the segments of a rotated recording, in order (e.g.
+    /// [`crate::record::RecordingSummary::segments`]), to read them as one recording.
+    pub fn open_segments<P: AsRef<Path>>(paths: &[P]) -> Result<Self, RecordError> {
+        let mut files = std::collections::VecDeque::new();
+        for p in paths {
+            let p = p.as_ref();
+            let f = File::open(p).map_err(|e| RecordError::io(p, e))?;
+            files.push_back((p.to_path_buf(), BufReader::new(f)));
+        }
+        let mut r = Self::new(Segments { files });
+        r.source = paths
+            .first()
+            .map(|p| p.as_ref().to_path_buf())
+            .unwrap_or_default();
         Ok(r)
     }
 }

@@ -2,4 +2,4 @@
 # Ground-station conformance tests (pymavlink). Needs: pip install pymavlink pytest
 set -euo pipefail
 cd "$(dirname "$0")/../.."
-python3 -m pytest -q tests/gcs "$@"
+python3 -m pytest -q tests/gcs/test_tlog.py "$@"

@@ -1,7 +1,7 @@
 """Ground-station conformance: pymavlink decodes a whiskerd recording with the project XML.
 
 The dialect is built with pymavlink's own generator (mavgen, with XML schema validation)
-from mavlink/whisker.xml, installed as pymavlink.dialects.v20.whisker, and a .tlog written
+from mavlink/whisker.xml (the `dialect` fixture of conftest.py), and a .tlog written
 by whiskerd's TlogWriter (examples/write_sample_tlog.rs) is read through mavutil exactly
 as mavlogdump.py / MAVExplorer read one.
 
@@ -9,37 +9,15 @@ Environment: WHISKERD_SAMPLE_TLOG may point at an already written sample; otherw
 test runs `cargo run --example write_sample_tlog`.
 """
 
-import importlib.util
 import math
 import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-XML = ROOT / "mavlink" / "whisker.xml"
 T0 = 1_765_000_000_000_000  # µs, first record of the sample
-
-os.environ["MAVLINK20"] = "1"
-
-
-@pytest.fixture(scope="session")
-def dialect(tmp_path_factory):
-    from pymavlink.generator import mavgen
-
-    out = tmp_path_factory.mktemp("dialect") / "whisker.py"
-    opts = mavgen.Opts(str(out), wire_protocol="2.0", language="Python3", validate=True)
-    assert mavgen.mavgen(opts, [str(XML)]), "mavgen failed on mavlink/whisker.xml"
-    spec = importlib.util.spec_from_file_location("pymavlink.dialects.v20.whisker", out)
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules["pymavlink.dialects.v20.whisker"] = mod
-    spec.loader.exec_module(mod)
-    import pymavlink.dialects.v20 as v20
-
-    v20.whisker = mod
-    return mod
 
 
 @pytest.fixture(scope="session")
