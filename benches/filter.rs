@@ -1,25 +1,37 @@
-//! Criterion benchmarks of the wind–force filter's hot path: one prediction (10 ms step),
-//! each update type, and a full 50 Hz cycle (2 predictions + odometry + whiskers).
+//! Criterion benchmarks of the wind–force filter's hot path, at the default configuration
+//! (`config/hexarotor.toml`): one prediction (10 ms and 20 ms), each update type, and the
+//! **full 50 Hz cycle** of issue 2's speed target (≤ 20 µs median):
+//! `full_50hz_cycle/predict_20ms+odometry+whiskers_4` = one 20 ms prediction, one odometry
+//! update and one update with the 4 whiskers at the same time stamp. Variants with a body
+//! airflow update and with the prediction split into two 10 ms steps (the daemon predicts at
+//! every actuator message) are reported next to it.
 //!
 //! `cargo bench --bench filter`
+//!
+//! Instruction counts (repeatable on a loaded machine, unlike wall time): with
+//! `WHISKERD_BENCH_ICOUNT=N` in the environment the binary skips criterion and runs each
+//! operation N times through a non-inlined `op_*` function, for
+//! `valgrind --tool=callgrind` (inclusive cost of each `op_*` divided by N).
 
-use criterion::{criterion_group, criterion_main, Criterion};
+use criterion::{BatchSize, Criterion};
 use nalgebra::Vector3;
 use std::hint::black_box;
 use whiskerd::config::Config;
 use whiskerd::estimator::synthetic::{Event, Scenario, SyntheticRun};
 use whiskerd::estimator::{
-    AirflowMeasurement, ControlInput, Odometry, WhiskerAngles, WindForceFilter,
+    AirflowMeasurement, ControlInput, Odometry, UpdateOutcome, WhiskerAngles, WindForceFilter,
 };
 
 /// A converged filter and one sample of every input, from 3 s of synthetic hover in wind.
-fn setup() -> (
-    WindForceFilter,
-    ControlInput,
-    Odometry,
-    WhiskerAngles,
-    AirflowMeasurement,
-) {
+struct Setup {
+    f0: WindForceFilter,
+    u: ControlInput,
+    odom: Odometry,
+    wh: WhiskerAngles,
+    air: AirflowMeasurement,
+}
+
+fn setup() -> Setup {
     let cfg =
         Config::from_toml_str(include_str!("../config/hexarotor.toml"), "hexarotor.toml").unwrap();
     let sc = Scenario {
@@ -42,68 +54,168 @@ fn setup() -> (
         }
         gen.advance();
     }
-    (
-        f,
-        last.0.unwrap(),
-        last.1.unwrap(),
-        last.2.unwrap(),
-        last.3.unwrap(),
-    )
+    let s = Setup {
+        f0: f,
+        u: last.0.unwrap(),
+        odom: last.1.unwrap(),
+        wh: last.2.unwrap(),
+        air: last.3.unwrap(),
+    };
+    // The cycle must do the full work: every update fused, none gated or skipped.
+    let mut f = s.f0.clone();
+    cycle_with_airflow(&mut f, &s);
+    assert_eq!(
+        f.counters().odometry.accepted,
+        s.f0.counters().odometry.accepted + 1
+    );
+    assert_eq!(
+        f.counters().whiskers.accepted,
+        s.f0.counters().whiskers.accepted + 1
+    );
+    assert_eq!(
+        f.counters().airflow.accepted,
+        s.f0.counters().airflow.accepted + 1
+    );
+    s
+}
+
+fn fused(r: UpdateOutcome) -> UpdateOutcome {
+    debug_assert!(matches!(r, UpdateOutcome::Fused { .. }), "{r:?}");
+    r
+}
+
+/// The full 50 Hz cycle: predict 20 ms, odometry, 4 whiskers at the same time stamp.
+#[inline(always)]
+fn cycle(f: &mut WindForceFilter, s: &Setup) {
+    let t = s.f0.time_us() + 20_000;
+    f.predict_to(black_box(t), black_box(&s.u)).unwrap();
+    fused(f.update_odometry(t, black_box(&s.odom)).unwrap());
+    fused(f.update_whiskers(t, black_box(&s.wh)).unwrap());
+}
+
+/// The full cycle plus a body-airflow update at the same time stamp.
+#[inline(always)]
+fn cycle_with_airflow(f: &mut WindForceFilter, s: &Setup) {
+    cycle(f, s);
+    let t = s.f0.time_us() + 20_000;
+    fused(f.update_airflow(t, black_box(&s.air)).unwrap());
+}
+
+/// The full cycle with the prediction split in two 10 ms steps.
+#[inline(always)]
+fn cycle_2x10ms(f: &mut WindForceFilter, s: &Setup) {
+    let t0 = s.f0.time_us();
+    f.predict_to(black_box(t0 + 10_000), black_box(&s.u))
+        .unwrap();
+    f.predict_to(black_box(t0 + 20_000), black_box(&s.u))
+        .unwrap();
+    fused(f.update_odometry(t0 + 20_000, black_box(&s.odom)).unwrap());
+    fused(f.update_whiskers(t0 + 20_000, black_box(&s.wh)).unwrap());
+}
+
+#[inline(always)]
+fn predict(f: &mut WindForceFilter, s: &Setup, dt_us: u64) {
+    f.predict_to(black_box(s.f0.time_us() + dt_us), black_box(&s.u))
+        .unwrap();
+}
+
+#[inline(always)]
+fn odometry(f: &mut WindForceFilter, s: &Setup) {
+    fused(
+        f.update_odometry(s.f0.time_us(), black_box(&s.odom))
+            .unwrap(),
+    );
+}
+
+#[inline(always)]
+fn whiskers(f: &mut WindForceFilter, s: &Setup) {
+    fused(f.update_whiskers(s.f0.time_us(), black_box(&s.wh)).unwrap());
+}
+
+#[inline(always)]
+fn airflow(f: &mut WindForceFilter, s: &Setup) {
+    fused(f.update_airflow(s.f0.time_us(), black_box(&s.air)).unwrap());
+}
+
+/// Each operation starts from a fresh copy of the converged filter (copy not measured).
+fn bench(c: &mut Criterion, name: &str, s: &Setup, op: impl Fn(&mut WindForceFilter, &Setup)) {
+    c.bench_function(name, |b| {
+        b.iter_batched_ref(|| s.f0.clone(), |f| op(f, s), BatchSize::SmallInput)
+    });
 }
 
 fn benches(c: &mut Criterion) {
-    let (f0, u, odom, wh, air) = setup();
-    let t0 = f0.time_us();
-
-    c.bench_function("predict_10ms", |b| {
-        b.iter_batched_ref(
-            || f0.clone(),
-            |f| f.predict_to(black_box(t0 + 10_000), black_box(&u)).unwrap(),
-            criterion::BatchSize::SmallInput,
-        )
-    });
-    c.bench_function("update_odometry", |b| {
-        b.iter_batched_ref(
-            || f0.clone(),
-            |f| f.update_odometry(black_box(t0), black_box(&odom)).unwrap(),
-            criterion::BatchSize::SmallInput,
-        )
-    });
-    c.bench_function("update_whiskers_4", |b| {
-        b.iter_batched_ref(
-            || f0.clone(),
-            |f| f.update_whiskers(black_box(t0), black_box(&wh)).unwrap(),
-            criterion::BatchSize::SmallInput,
-        )
-    });
-    c.bench_function("update_airflow", |b| {
-        b.iter_batched_ref(
-            || f0.clone(),
-            |f| f.update_airflow(black_box(t0), black_box(&air)).unwrap(),
-            criterion::BatchSize::SmallInput,
-        )
-    });
-    c.bench_function("cycle_50hz", |b| {
-        // 20 ms: predict 10 ms, predict 10 ms, odometry, whiskers.
-        b.iter_batched_ref(
-            || f0.clone(),
-            |f| {
-                f.predict_to(t0 + 10_000, black_box(&u)).unwrap();
-                f.predict_to(t0 + 20_000, black_box(&u)).unwrap();
-                f.update_odometry(t0 + 20_000, black_box(&odom)).unwrap();
-                f.update_whiskers(t0 + 20_000, black_box(&wh)).unwrap();
-            },
-            criterion::BatchSize::SmallInput,
-        )
-    });
-    c.bench_function("estimate", |b| b.iter(|| black_box(&f0).estimate()));
+    let s = setup();
+    bench(
+        c,
+        "full_50hz_cycle/predict_20ms+odometry+whiskers_4",
+        &s,
+        cycle,
+    );
+    bench(
+        c,
+        "full_50hz_cycle/predict_20ms+odometry+whiskers_4+airflow",
+        &s,
+        cycle_with_airflow,
+    );
+    bench(
+        c,
+        "full_50hz_cycle/predict_2x10ms+odometry+whiskers_4",
+        &s,
+        cycle_2x10ms,
+    );
+    bench(c, "predict_10ms", &s, |f, s| predict(f, s, 10_000));
+    bench(c, "predict_20ms", &s, |f, s| predict(f, s, 20_000));
+    bench(c, "update_odometry", &s, odometry);
+    bench(c, "update_whiskers_4", &s, whiskers);
+    bench(c, "update_airflow", &s, airflow);
+    c.bench_function("estimate", |b| b.iter(|| black_box(&s.f0).estimate()));
 }
 
-criterion_group! {
-    name = filter;
-    config = Criterion::default()
+macro_rules! icount_ops {
+    ($($name:ident => $body:expr;)*) => {
+        $(
+            #[inline(never)]
+            fn $name(f: &mut WindForceFilter, s: &Setup) {
+                let op: fn(&mut WindForceFilter, &Setup) = $body;
+                op(f, s)
+            }
+        )*
+        fn icount(n: usize) {
+            let s = setup();
+            $(
+                for _ in 0..n {
+                    let mut f = s.f0.clone();
+                    $name(black_box(&mut f), &s);
+                    black_box(&f);
+                }
+            )*
+        }
+    };
+}
+
+icount_ops! {
+    op_cycle => cycle;
+    op_cycle_with_airflow => cycle_with_airflow;
+    op_cycle_2x10ms => cycle_2x10ms;
+    op_predict_10ms => |f, s| predict(f, s, 10_000);
+    op_predict_20ms => |f, s| predict(f, s, 20_000);
+    op_odometry => odometry;
+    op_whiskers => whiskers;
+    op_airflow => airflow;
+    op_estimate => |f, _| { black_box(f.estimate()); };
+}
+
+fn main() {
+    if let Some(n) = std::env::var_os("WHISKERD_BENCH_ICOUNT") {
+        let n = n.to_str().and_then(|s| s.parse().ok()).unwrap_or(10);
+        icount(n);
+        return;
+    }
+    let mut c = Criterion::default()
         .warm_up_time(std::time::Duration::from_millis(500))
-        .measurement_time(std::time::Duration::from_secs(2));
-    targets = benches
+        .measurement_time(std::time::Duration::from_secs(2))
+        .configure_from_args();
+    benches(&mut c);
+    c.final_summary();
 }
-criterion_main!(filter);
