@@ -3,6 +3,7 @@
 //! `eq:rel_airflow_in_body`.
 
 use super::filter::{Source, WindForceFilter};
+use super::state::idx;
 use super::types::{AirflowMeasurement, EstimatorError, UpdateOutcome};
 use crate::model::relative_airflow_b;
 use nalgebra::Vector3;
@@ -26,7 +27,9 @@ impl WindForceFilter {
         }
         self.advance_for_update(t_us, Source::Airflow)?;
         let r: Vector3<f64> = sigma.map(|s| s * s);
-        let out = self.ut_update::<3>(Source::Airflow, &m.v_air_b, &r, 3, |x| {
+        // v_inf_b depends on the attitude, v and the wind only.
+        let depends = [idx::ATT, idx::V, idx::V_WIND];
+        let out = self.ut_update::<3>(Source::Airflow, &m.v_air_b, &r, 3, &depends, |x| {
             relative_airflow_b(&x.q_wb, &x.v_wind_w, &x.v_w)
         })?;
         if matches!(out, UpdateOutcome::Fused { .. }) {

@@ -50,7 +50,7 @@ pub fn attitude_difference(q_a: &UnitQuaternion<f64>, q_b: &UnitQuaternion<f64>)
 
 /// Exponential map of a rotation vector φ (angle |φ| about φ/|φ|) to a unit quaternion:
 /// `(cos(|φ|/2), sin(|φ|/2) φ/|φ|)`. Uses the Taylor series (error < 1e-15) for
-/// |φ| < 0.1, which is every integration sub-step, and trigonometry beyond.
+/// |φ| < 0.1, which is every integration sub-step below 5 rad/s, and trigonometry beyond.
 #[inline]
 pub fn exp_rotation_vector(phi: &Vector3<f64>) -> UnitQuaternion<f64> {
     let h = phi * 0.5;
@@ -58,8 +58,8 @@ pub fn exp_rotation_vector(phi: &Vector3<f64>) -> UnitQuaternion<f64> {
     let (c, sinc) = if t2 < 0.0025 {
         let t4 = t2 * t2;
         (
-            1.0 - t2 / 2.0 + t4 / 24.0 - t4 * t2 / 720.0,
-            1.0 - t2 / 6.0 + t4 / 120.0 - t4 * t2 / 5040.0,
+            1.0 - t2 * 0.5 + t4 * (1.0 / 24.0) - t4 * t2 * (1.0 / 720.0),
+            1.0 - t2 * (1.0 / 6.0) + t4 * (1.0 / 120.0) - t4 * t2 * (1.0 / 5040.0),
         )
     } else {
         let t = t2.sqrt();

@@ -5,7 +5,7 @@
 use super::chi2::chi_square_quantile;
 use super::propagate::{ProcessModel, MAX_SUBSTEP_US};
 use super::state::{
-    initial_variance, process_noise_density, Covariance, ErrorVector, State, N_ERR, N_SIGMA,
+    idx, initial_variance, process_noise_density, Covariance, ErrorVector, State, N_ERR, N_SIGMA,
 };
 use super::types::*;
 use super::ut::{sigma_offset, UtWeights};
@@ -20,6 +20,62 @@ pub const ODOMETRY_REJECTIONS_BEFORE_RESET: u32 = 20;
 
 /// Longest interval one prediction integrates \[µs\]; longer gaps need re-initialization.
 pub const MAX_PREDICT_US: u64 = 1_000_000;
+
+/// Outer sigma points (all but the centre).
+const N_OUTER: usize = N_SIGMA - 1;
+
+/// Error-state rows of the rotational states (attitude, angular rate): the first ones.
+const ROT_ROWS: usize = 6;
+const _: () = assert!(
+    (idx::ATT == 0 && idx::OMEGA == 3) || (idx::OMEGA == 0 && idx::ATT == 3),
+    "the rotational blocks must come first in the error state"
+);
+
+/// Order of the error-state indices in which P is factorized for the sigma points (see
+/// [`WindForceFilter::sigma_offsets`]): the rotational states, then the states the
+/// measurements and the translational dynamics depend on, then f_touch (dynamics only),
+/// then p (nothing depends on it).
+const SQRT_ORDER: [usize; N_ERR] = {
+    let blocks = [
+        idx::ATT,
+        idx::OMEGA,
+        idx::V,
+        idx::V_WIND,
+        idx::F_TOUCH,
+        idx::P,
+    ];
+    let mut out = [0; N_ERR];
+    let mut b = 0;
+    while b < blocks.len() {
+        let mut k = 0;
+        while k < 3 {
+            out[3 * b + k] = blocks[b] + k;
+            k += 1;
+        }
+        b += 1;
+    }
+    out
+};
+
+/// Dot product with four partial sums (instruction-level parallelism).
+#[inline]
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0; 4];
+    let mut ca = a.chunks_exact(4);
+    let mut cb = b.chunks_exact(4);
+    for (x, y) in (&mut ca).zip(&mut cb) {
+        for k in 0..4 {
+            acc[k] += x[k] * y[k];
+        }
+    }
+    let mut tail = 0.0;
+    for (x, y) in ca.remainder().iter().zip(cb.remainder()) {
+        tail += x * y;
+    }
+    (acc[0] + acc[2]) + (acc[1] + acc[3]) + tail
+}
 
 /// Which aiding source an update belongs to (for counters and error stages).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -339,43 +395,81 @@ impl WindForceFilter {
         self.advance(t_us, &u)
     }
 
+    /// The sigma-point offsets `γ S` (column `j` is point `1 + j`, its negative point
+    /// `1 + N_ERR + j`), where `S Sᵀ = P` is the Cholesky factor of P taken in
+    /// [`SQRT_ORDER`] and mapped back to the error-state layout.
+    ///
+    /// Any square root of P gives a valid scaled sigma-point set (same mean and
+    /// covariance); this order makes the set sparse where it pays: the lower-triangular
+    /// factor leaves the rotational states at the mean for every column after the first
+    /// six (those points share the mean's rotational dynamics), the measurements (which do
+    /// not depend on f_touch or p) unchanged for the f_touch and p columns, and the
+    /// dynamics (on which p has no influence) trivially shifted for the p columns.
+    pub(crate) fn sigma_offsets(&self) -> Option<Covariance> {
+        let p = &self.p;
+        let pp = Covariance::from_fn(|a, b| p[(SQRT_ORDER[a], SQRT_ORDER[b])]);
+        let chol = pp.cholesky()?;
+        let l = chol.l_dirty();
+        let g = self.weights.gamma;
+        let mut s = Covariance::zeros();
+        for j in 0..N_ERR {
+            for a in j..N_ERR {
+                s[(SQRT_ORDER[a], j)] = g * l[(a, j)];
+            }
+        }
+        Some(s)
+    }
+
     /// USQUE prediction: sigma points of the error state around the mean, each propagated
     /// through the dynamics, attitude errors taken relative to the propagated central point
     /// as GRP, weighted mean and covariance, plus additive process noise `q² dt`.
+    ///
+    /// With `d_i = χ_i ⊟ χ_0` (so `d_0 = 0`) and mean `m = Σ wm_i d_i = wi Σ d_i`, the
+    /// weighted covariance `Σ wc_i (d_i − m)(d_i − m)ᵀ` equals
+    /// `wi Σ d_i d_iᵀ + (Σ wc_i − 2) m mᵀ` exactly; written this way the points that share
+    /// the centre's rotation (`d_i` zero in the rotational rows) add nothing to the
+    /// rotational rows and columns, which are summed over the other points only.
     fn predict_sigma_points(&mut self, dt_us: u64, u: &ControlInput) -> Result<(), EstimatorError> {
         debug_assert!(dt_us <= MAX_PREDICT_US && MAX_SUBSTEP_US > 0);
-        let chol = self
-            .p
-            .cholesky()
+        let offsets = self
+            .sigma_offsets()
             .ok_or(EstimatorError::NotPositiveDefinite { stage: "predict" })?;
-        let offsets = chol.l() * self.weights.gamma;
         for i in 0..N_SIGMA {
             self.sigma[i] = self.x.boxplus(&sigma_offset(&offsets, i));
         }
         self.process.propagate_set(&mut self.sigma, u, dt_us);
         let center = self.sigma[0];
-        // Deviations from the central point, one row per sigma point (so the covariance
-        // below is made of contiguous dot products).
-        let mut dev = SMatrix::<f64, N_SIGMA, N_ERR>::zeros();
-        let mut mean = ErrorVector::zeros();
-        for i in 1..N_SIGMA {
-            let d = self.sigma[i].boxminus(&center);
-            mean += d * self.weights.wi;
-            dev.set_row(i, &d.transpose());
+        // Deviations from the central point, one row per outer point (so the sums over
+        // points below are contiguous dot products): points that move the rotational
+        // states first, the others (exactly zero there) after them.
+        let mut dev = SMatrix::<f64, N_OUTER, N_ERR>::zeros();
+        let (mut front, mut back) = (0, N_OUTER);
+        let mut sum = ErrorVector::zeros();
+        for x in &self.sigma[1..] {
+            let d = x.boxminus(&center);
+            sum += d;
+            let col = if d.fixed_rows::<ROT_ROWS>(0).iter().any(|v| *v != 0.0) {
+                front += 1;
+                front - 1
+            } else {
+                back -= 1;
+                back
+            };
+            dev.set_row(col, &d.transpose());
         }
+        let n_rot = front;
         let w = &self.weights;
-        let mut weighted = SMatrix::<f64, N_SIGMA, N_ERR>::zeros();
-        for i in 0..N_SIGMA {
-            let c = dev.row(i) - mean.transpose();
-            dev.set_row(i, &c);
-            weighted.set_row(i, &(c * w.wc(i)));
-        }
+        let mean = sum * w.wi;
+        let k_mean = w.wc0 + N_OUTER as f64 * w.wi - 2.0;
         let dt = dt_us as f64 * 1e-6;
-        // P = Σ wc_i c_i c_iᵀ + Q dt, lower triangle then mirrored.
+        let col = |k: usize, len: usize| &dev.as_slice()[k * N_OUTER..k * N_OUTER + len];
+        // P = wi Σ d dᵀ + k m mᵀ + Q dt, lower triangle then mirrored.
         let mut p = Covariance::zeros();
         for c in 0..N_ERR {
+            let len = if c < ROT_ROWS { n_rot } else { N_OUTER };
+            let dc = col(c, len);
             for r in c..N_ERR {
-                let v = weighted.column(r).dot(&dev.column(c));
+                let v = dot(col(r, len), dc) * w.wi + k_mean * mean[r] * mean[c];
                 p[(r, c)] = v;
                 p[(c, r)] = v;
             }
@@ -393,47 +487,56 @@ impl WindForceFilter {
     /// Unscented measurement update with measurement dimension up to `M`; rows `dim..M` of
     /// `z`, `h` and `r_var` are padding (zeros, variance 1) and decouple exactly.
     ///
-    /// Sigma points of the error state around the mean, predicted measurements, innovation
-    /// covariance S and cross-covariance, then [`Self::gain_update`].
+    /// `h` must depend on the error-state blocks listed in `depends` (start indices from
+    /// [`idx`]) only: sigma points that leave all of them at the mean predict exactly the
+    /// centre's measurement and are skipped (they add exactly nothing below).
+    ///
+    /// With `e_i = h(χ_i) − h(χ_0)`, `μ = wi Σ e_i` (so the predicted mean is
+    /// `h(χ_0) + μ`): `S = wi Σ e_i e_iᵀ + (Σ wc_i − 2) μ μᵀ + R` and
+    /// `Pxz = wi Σ_j γ S_j (e_{+j} − e_{−j})ᵀ`, then [`Self::gain_update`].
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn ut_update<const M: usize>(
         &mut self,
         source: Source,
         z: &SVector<f64, M>,
         r_var: &SVector<f64, M>,
         dim: usize,
+        depends: &[usize],
         mut h: impl FnMut(&State) -> SVector<f64, M>,
     ) -> Result<UpdateOutcome, EstimatorError> {
         let stage = source.name();
-        let chol = match self.p.cholesky() {
-            Some(c) => c,
-            None => return Err(self.fail(EstimatorError::NotPositiveDefinite { stage })),
+        let Some(offsets) = self.sigma_offsets() else {
+            return Err(self.fail(EstimatorError::NotPositiveDefinite { stage }));
         };
-        let offsets = chol.l() * self.weights.gamma;
         let w = self.weights;
-        let mut zs = SMatrix::<f64, M, N_SIGMA>::zeros();
-        let mut z_mean = SVector::<f64, M>::zeros();
-        for i in 0..N_SIGMA {
-            let zi = h(&self.x.boxplus(&sigma_offset(&offsets, i)));
-            z_mean += zi * w.wm(i);
-            zs.set_column(i, &zi);
+        let z0 = h(&self.x);
+        let mut sum = SVector::<f64, M>::zeros();
+        let mut s = SMatrix::<f64, M, M>::zeros();
+        let mut pxz = SMatrix::<f64, N_ERR, M>::zeros();
+        for j in 0..N_ERR {
+            let col = offsets.column(j);
+            if depends
+                .iter()
+                .all(|&b| col[b] == 0.0 && col[b + 1] == 0.0 && col[b + 2] == 0.0)
+            {
+                continue;
+            }
+            let col = col.into_owned();
+            let ep = h(&self.x.boxplus(&col)) - z0;
+            let em = h(&self.x.boxplus(&-col)) - z0;
+            sum += ep + em;
+            s.ger(1.0, &ep, &ep, 1.0);
+            s.ger(1.0, &em, &em, 1.0);
+            pxz.ger(w.wi, &col, &(ep - em), 1.0);
         }
-        for i in 0..N_SIGMA {
-            let dz = zs.column(i) - z_mean;
-            zs.set_column(i, &dz);
-        }
-        // S = Σ wc_i dz_i dz_iᵀ + R; Pxz = Σ wc_i σ_i dz_iᵀ = wi γL (dz₊ − dz₋)ᵀ (σ₀ = 0).
-        let mut zw = zs;
-        for i in 0..N_SIGMA {
-            zw.column_mut(i).scale_mut(w.wc(i));
-        }
-        let mut s = zw * zs.transpose();
+        let mu = sum * w.wi;
+        let k_mean = w.wc0 + N_OUTER as f64 * w.wi - 2.0;
+        s *= w.wi;
+        s.ger(k_mean, &mu, &mu, 1.0);
         for k in 0..M {
             s[(k, k)] += r_var[k];
         }
-        let plus = zs.fixed_columns::<N_ERR>(1);
-        let minus = zs.fixed_columns::<N_ERR>(1 + N_ERR);
-        let pxz: SMatrix<f64, N_ERR, M> = offsets * (plus - minus).transpose() * w.wi;
-        let nu = z - z_mean;
+        let nu = z - z0 - mu;
         self.gain_update(source, &pxz, &s, &nu, dim)
     }
 

@@ -3,10 +3,12 @@
 //! [`crate::model::rotor_drag_w`]) over one prediction interval.
 //!
 //! Runge–Kutta 4 on (p, v, ω) with the attitude carried on the unit-quaternion manifold:
-//! the stage attitudes are `q_n ⊗ exp(c h ω_stage)` and the step's attitude is
-//! `q_n ⊗ exp(h ω̄)` with ω̄ the RK4-weighted mean rate (exact for rotation about a fixed
-//! axis; with the coning correction below, third order in general — the sub-step keeps
-//! |h ω| small). Intervals longer than
+//! the step's attitude is `q_n ⊗ exp(φ)` with φ the integral of the rate by Simpson's rule
+//! on the RK4 rates plus a coning correction (exact for rotation about a fixed axis), and
+//! the translational stages see the attitude at their times, the midpoint one from the
+//! integral of the quadratic rate fitted through the start, midpoint and end rates. The
+//! 20 ms sub-step keeps the error about 1e-9 of the state over 50 ms (test below), five
+//! orders of magnitude under the process noise of one step. Intervals longer than
 //! [`MAX_SUBSTEP_US`] are split into equal sub-steps.
 
 use super::attitude::exp_rotation_vector;
@@ -15,7 +17,7 @@ use crate::model::{ControlInput, DragModel, RigidBody};
 use nalgebra::{UnitQuaternion, Vector3};
 
 /// Longest integration sub-step \[µs\].
-pub const MAX_SUBSTEP_US: u64 = 10_000;
+pub const MAX_SUBSTEP_US: u64 = 20_000;
 
 /// The process model: rigid body + drag, driven by (f_cmd, τ_cmd).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -67,18 +69,23 @@ impl ProcessModel {
         let kw3 = self.body.angular_acceleration_b(&w3, tau);
         let w4 = w0 + kw3 * h;
         let kw4 = self.body.angular_acceleration_b(&w4, tau);
-        let q2 = q0 * exp_rotation_vector(&(w1 * (0.5 * h)));
-        let q3 = q0 * exp_rotation_vector(&(w2 * (0.5 * h)));
-        let q4 = q0 * exp_rotation_vector(&(w3 * h));
-        let s = h / 6.0;
+        let s = h * (1.0 / 6.0);
         let w_end = w0 + (kw1 + (kw2 + kw3) * 2.0 + kw4) * s;
-        // Rotation vector of the step: ∫ω dt plus the coning term of the rotation-vector
-        // equation φ̇ = ω + ½ φ × ω, (h²/12) ω_start × ω_end for a linearly varying rate.
-        let phi = (w1 + (w2 + w3) * 2.0 + w4) * s + w1.cross(&w_end) * (h * h / 12.0);
-        let q = q0 * exp_rotation_vector(&phi);
+        // Rotation vectors from q0 (to the midpoint and to the end): ∫ω dt plus the coning
+        // term of the rotation-vector equation φ̇ = ω + ½ φ × ω, (τ²/12) ω_start × ω_end for
+        // a linearly varying rate over an interval τ. ∫ω dt of the quadratic through the
+        // rates at the start, the midpoint ((w2 + w3)/2, second order) and the end: to the
+        // midpoint (h/24)(5 ω0 + 8 ω_mid − ω_end), to the end Simpson's rule.
+        let w_mid = (w2 + w3) * 0.5;
+        let phi_mid = (w1 * 5.0 + w_mid * 8.0 - w_end) * (h * (1.0 / 24.0))
+            + w1.cross(&w_mid) * (h * h * (1.0 / 48.0));
+        let phi = (w1 + (w2 + w3) * 2.0 + w4) * s + w1.cross(&w_end) * (h * h * (1.0 / 12.0));
+        let q_mid = q0 * exp_rotation_vector(&phi_mid);
+        let q_end = UnitQuaternion::new_normalize((q0 * exp_rotation_vector(&phi)).into_inner());
+        let z_mid = body_z(&q_mid);
         RotationStep {
-            z_w: [body_z(q0), body_z(&q2), body_z(&q3), body_z(&q4)],
-            q_end: UnitQuaternion::new_normalize(q.into_inner()),
+            z_w: [body_z(q0), z_mid, z_mid, body_z(&q_end)],
+            q_end,
             omega_end: w_end,
         }
     }
@@ -86,6 +93,26 @@ impl ProcessModel {
     /// Translational RK4 step of length `h` given the step's rotation.
     #[inline]
     pub fn translation_step(&self, x: &State, rot: &RotationStep, f_cmd: f64, h: f64) -> State {
+        let (dp, dv) = self.translation_increments(x, rot, f_cmd, h);
+        State {
+            p_w: x.p_w + dp,
+            q_wb: rot.q_end,
+            v_w: x.v_w + dv,
+            omega_b: rot.omega_end,
+            f_touch_w: x.f_touch_w,
+            v_wind_w: x.v_wind_w,
+        }
+    }
+
+    /// The increments (Δp, Δv) of the translational RK4 step; they do not depend on p.
+    #[inline]
+    fn translation_increments(
+        &self,
+        x: &State,
+        rot: &RotationStep,
+        f_cmd: f64,
+        h: f64,
+    ) -> (Vector3<f64>, Vector3<f64>) {
         let inv_m = 1.0 / self.body.mass;
         let g = self.body.gravity_w();
         // Everything but the drag is known at each stage.
@@ -101,15 +128,11 @@ impl ProcessModel {
         let kv3 = acc(2, &v3);
         let v4 = v0 + kv3 * h;
         let kv4 = acc(3, &v4);
-        let s = h / 6.0;
-        State {
-            p_w: x.p_w + (v0 + (v2 + v3) * 2.0 + v4) * s,
-            q_wb: rot.q_end,
-            v_w: v0 + (kv1 + (kv2 + kv3) * 2.0 + kv4) * s,
-            omega_b: rot.omega_end,
-            f_touch_w: x.f_touch_w,
-            v_wind_w: x.v_wind_w,
-        }
+        let s = h * (1.0 / 6.0);
+        (
+            (v0 + (v2 + v3) * 2.0 + v4) * s,
+            (kv1 + (kv2 + kv3) * 2.0 + kv4) * s,
+        )
     }
 
     /// One RK4 step of length `h` \[s\].
@@ -133,23 +156,43 @@ impl ProcessModel {
     }
 
     /// Propagates a set of sigma points together over `dt_us`; points whose attitude and
-    /// rate equal those of point 0 reuse its rotational step (bit-identical to propagating
-    /// them alone).
+    /// rate equal those of point 0 reuse its rotational step, and points that equal it in
+    /// everything but the position reuse its position and velocity increments (both
+    /// bit-identical to propagating them alone).
     pub fn propagate_set(&self, xs: &mut [State], u: &ControlInput, dt_us: u64) {
         let n = substeps(dt_us);
         let h = dt_us as f64 * 1e-6 / n as f64;
+        let Some((first, rest)) = xs.split_first_mut() else {
+            return;
+        };
         for _ in 0..n {
-            let Some(center) = xs.first().copied() else {
-                return;
-            };
+            let center = *first;
             let rot0 = self.rotation_step(&center.q_wb, &center.omega_b, &u.tau_cmd_b, h);
-            for x in xs.iter_mut() {
-                let rot = if x.q_wb == center.q_wb && x.omega_b == center.omega_b {
-                    rot0
+            let (dp0, dv0) = self.translation_increments(&center, &rot0, u.f_cmd, h);
+            *first = State {
+                p_w: center.p_w + dp0,
+                q_wb: rot0.q_end,
+                v_w: center.v_w + dv0,
+                omega_b: rot0.omega_end,
+                ..center
+            };
+            for x in rest.iter_mut() {
+                if x.q_wb == center.q_wb && x.omega_b == center.omega_b {
+                    if x.v_w == center.v_w
+                        && x.f_touch_w == center.f_touch_w
+                        && x.v_wind_w == center.v_wind_w
+                    {
+                        *x = State {
+                            p_w: x.p_w + dp0,
+                            ..*first
+                        };
+                    } else {
+                        *x = self.translation_step(x, &rot0, u.f_cmd, h);
+                    }
                 } else {
-                    self.rotation_step(&x.q_wb, &x.omega_b, &u.tau_cmd_b, h)
-                };
-                *x = self.translation_step(x, &rot, u.f_cmd, h);
+                    let rot = self.rotation_step(&x.q_wb, &x.omega_b, &u.tau_cmd_b, h);
+                    *x = self.translation_step(x, &rot, u.f_cmd, h);
+                }
             }
         }
     }
@@ -239,11 +282,28 @@ mod tests {
                 y = m.propagate(&y, &u, dt_us);
             }
             let e = y.boxminus(&r);
-            // Measured: 3.3e-11 (1 ms), 3.3e-8 (10 ms and 50 ms = 5 × 10 ms sub-steps);
-            // without the coning term the 10 ms error is 100× larger.
-            let tol = if dt_us == 1_000 { 1e-9 } else { 2e-7 };
+            // Measured: 5.7e-14 (1 ms), 1.4e-10 (10 ms), 1.0e-9 (50 ms = 3 × 16.7 ms
+            // sub-steps). The earlier stage attitudes exp(c h ω_stage) gave 3.3e-11, 3.3e-8
+            // and 3.3e-8 (with 10 ms sub-steps).
+            let tol = match dt_us {
+                1_000 => 1e-12,
+                10_000 => 1e-9,
+                _ => 1e-8,
+            };
             assert!(e.norm() < tol, "dt {dt_us} µs: error {}", e.norm());
         }
+        // The 50 Hz cycle's single 20 ms step, three times, against 0.06 s in 600 steps of
+        // 0.1 ms. Measured: 2.6e-9 (the earlier stage attitudes: 3.1e-7).
+        let mut r60 = x;
+        for _ in 0..600 {
+            r60 = m.step(&r60, &u, 1e-4);
+        }
+        let mut y = x;
+        for _ in 0..3 {
+            y = m.propagate(&y, &u, 20_000);
+        }
+        let e = y.boxminus(&r60);
+        assert!(e.norm() < 1e-8, "dt 20 ms: error {}", e.norm());
         // Attitude stays a unit quaternion.
         assert!((r.q_wb.quaternion().norm() - 1.0).abs() < 1e-12);
     }
@@ -260,9 +320,11 @@ mod tests {
         other.v_wind_w.x += 1.0; // shares the rotation
         let mut third = x;
         third.omega_b.y += 0.3; // does not
-        let mut set = [x, other, third];
+        let mut fourth = x;
+        fourth.p_w.y -= 0.7; // shares the rotation and the increments
+        let mut set = [x, other, third, fourth];
         m.propagate_set(&mut set, &u, 30_000);
-        for (a, b) in set.iter().zip([x, other, third]) {
+        for (a, b) in set.iter().zip([x, other, third, fourth]) {
             assert_eq!(*a, m.propagate(&b, &u, 30_000));
         }
     }

@@ -3,6 +3,7 @@
 //! `eq:rel_airflow_whisker_in_whisker_frame` and `eq:whisker_measurement`.
 
 use super::filter::{Source, WindForceFilter};
+use super::state::idx;
 use super::types::{EstimatorError, UpdateOutcome, WhiskerAngles, MAX_WHISKERS};
 use crate::model::relative_airflow_b;
 use nalgebra::SVector;
@@ -68,13 +69,15 @@ impl WindForceFilter {
             r[2 * j + 1] = self.r_theta_var;
         }
         let geo = self.whiskers;
-        let mut idx = [0usize; MAX_WHISKERS];
-        idx[..slots.len()].copy_from_slice(slots);
+        let mut sel = [0usize; MAX_WHISKERS];
+        sel[..slots.len()].copy_from_slice(slots);
         let n = slots.len();
-        self.ut_update::<M>(Source::Whiskers, &z, &r, 2 * n, move |x| {
+        // θ depends on the attitude, v, ω and the wind (not on p or f_touch).
+        let depends = [idx::ATT, idx::OMEGA, idx::V, idx::V_WIND];
+        self.ut_update::<M>(Source::Whiskers, &z, &r, 2 * n, &depends, move |x| {
             let v_inf_b = relative_airflow_b(&x.q_wb, &x.v_wind_w, &x.v_w);
             let mut out = SVector::<f64, M>::zeros();
-            for (j, &i) in idx[..n].iter().enumerate() {
+            for (j, &i) in sel[..n].iter().enumerate() {
                 let th = geo[i].deflection(&v_inf_b, &x.omega_b);
                 out[2 * j] = th.x;
                 out[2 * j + 1] = th.y;
