@@ -57,6 +57,21 @@ const SQRT_ORDER: [usize; N_ERR] = {
     out
 };
 
+/// Whether every value is finite: `v · 0` is 0 for finite `v` and NaN otherwise, summed in
+/// four lanes.
+#[inline]
+fn all_finite(v: &[f64]) -> bool {
+    let mut acc = [0.0; 4];
+    let mut c = v.chunks_exact(4);
+    for x in &mut c {
+        for k in 0..4 {
+            acc[k] += x[k] * 0.0;
+        }
+    }
+    let tail: f64 = c.remainder().iter().map(|x| x * 0.0).sum();
+    (acc[0] + acc[1] + acc[2] + acc[3] + tail) == 0.0
+}
+
 /// Dot product with four partial sums (instruction-level parallelism).
 #[inline]
 fn dot(a: &[f64], b: &[f64]) -> f64 {
@@ -476,7 +491,7 @@ impl WindForceFilter {
             p[(c, c)] += self.q_density[c] * dt;
         }
         let x = center.boxplus(&mean);
-        if !x.is_finite() || !p.iter().all(|v| v.is_finite()) {
+        if !x.is_finite() || !all_finite(p.as_slice()) {
             return Err(EstimatorError::NonFiniteState { stage: "predict" });
         }
         self.p = p;
@@ -583,15 +598,16 @@ impl WindForceFilter {
         };
         let dx = ut.tr_mul(&w);
         let mut p = self.p;
+        let col = |k: usize| &ut.as_slice()[k * M..(k + 1) * M];
         for c in 0..N_ERR {
             for r in c..N_ERR {
-                let v = p[(r, c)] - ut.column(r).dot(&ut.column(c));
+                let v = p[(r, c)] - dot(col(r), col(c));
                 p[(r, c)] = v;
                 p[(c, r)] = v;
             }
         }
         let x = self.x.boxplus(&dx);
-        if !x.is_finite() || !p.iter().all(|v| v.is_finite()) {
+        if !x.is_finite() || !all_finite(p.as_slice()) {
             return Err(self.fail(EstimatorError::NonFiniteState { stage }));
         }
         self.x = x;

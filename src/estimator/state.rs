@@ -84,13 +84,6 @@ fn block(dx: &ErrorVector, i: usize) -> Vector3<f64> {
     Vector3::new(dx[i], dx[i + 1], dx[i + 2])
 }
 
-#[inline]
-fn set_block(dx: &mut ErrorVector, i: usize, v: &Vector3<f64>) {
-    dx[i] = v.x;
-    dx[i + 1] = v.y;
-    dx[i + 2] = v.z;
-}
-
 impl State {
     /// `x ⊞ δx`: applies an error-state increment (attitude: `q ⊗ δq(δp)`).
     #[inline]
@@ -108,18 +101,22 @@ impl State {
     /// `self ⊟ other`: the error-state increment δx with `other ⊞ δx = self`.
     #[inline]
     pub fn boxminus(&self, other: &State) -> ErrorVector {
-        let mut dx = ErrorVector::zeros();
-        set_block(&mut dx, idx::P, &(self.p_w - other.p_w));
-        set_block(
-            &mut dx,
-            idx::ATT,
-            &attitude_difference(&self.q_wb, &other.q_wb),
-        );
-        set_block(&mut dx, idx::V, &(self.v_w - other.v_w));
-        set_block(&mut dx, idx::OMEGA, &(self.omega_b - other.omega_b));
-        set_block(&mut dx, idx::F_TOUCH, &(self.f_touch_w - other.f_touch_w));
-        set_block(&mut dx, idx::V_WIND, &(self.v_wind_w - other.v_wind_w));
-        dx
+        // Every entry is written (the blocks cover the error state), so the compiler drops
+        // the initialization.
+        let mut dx = [0.0; N_ERR];
+        for (i, v) in [
+            (idx::P, self.p_w - other.p_w),
+            (idx::ATT, attitude_difference(&self.q_wb, &other.q_wb)),
+            (idx::V, self.v_w - other.v_w),
+            (idx::OMEGA, self.omega_b - other.omega_b),
+            (idx::F_TOUCH, self.f_touch_w - other.f_touch_w),
+            (idx::V_WIND, self.v_wind_w - other.v_wind_w),
+        ] {
+            dx[i] = v.x;
+            dx[i + 1] = v.y;
+            dx[i + 2] = v.z;
+        }
+        ErrorVector::from(dx)
     }
 
     /// Whether every value is finite.
