@@ -856,8 +856,10 @@ impl Drop for MockAutopilot {
 }
 
 /// Sets up a [`MockAutopilot`] for a test in a few lines: a scenario and its vehicle, a
-/// profile, a seed, and by default a `udpin:127.0.0.1:0` endpoint (an OS-chosen port;
-/// point the daemon at [`MockAutopilot::daemon_endpoint`]).
+/// profile, a seed, and an endpoint: by default `udpin:127.0.0.1:0` (an OS-chosen port;
+/// point the daemon at [`MockAutopilot::daemon_endpoint`]; the daemon must speak first),
+/// or [`MockBuilder::send_to`] the daemon's `udpin` port (the mock speaks first, as PX4
+/// SITL does), or `tcpin:127.0.0.1:0` (ArduPilot SITL's way).
 ///
 /// ```no_run
 /// use hil::autopilot::{MockBuilder, Profile};
@@ -913,6 +915,20 @@ impl MockBuilder {
     /// Where the mock talks (default `udpin:127.0.0.1:0`).
     pub fn endpoint(mut self, endpoint: Endpoint) -> Self {
         self.config.endpoint = endpoint;
+        self
+    }
+
+    /// Sends to a daemon listening on `addr` (`udpout:`; the way PX4 SITL talks to an
+    /// offboard computer): the mock speaks first, so a daemon that learns its system id
+    /// from the autopilot's HEARTBEAT (and stays silent until then) finds it. With the
+    /// default `udpin:` the daemon must speak first (a configured system id).
+    pub fn send_to(mut self, addr: SocketAddr) -> Self {
+        let ip = if addr.ip().is_unspecified() {
+            std::net::IpAddr::from([127, 0, 0, 1])
+        } else {
+            addr.ip()
+        };
+        self.config.endpoint = Endpoint::UdpOut(SocketAddr::new(ip, addr.port()).to_string());
         self
     }
 

@@ -14,17 +14,42 @@
 //!   it records every message it receives.
 //! - [`peer`]: a test peer and stream-rate helpers.
 //!
+//! # For the daemon's integration tests
+//! [`MockBuilder`] starts a mock in a few lines (scenario, vehicle, profile, seed,
+//! endpoint); the running [`MockAutopilot`] then offers
+//! - truth: [`MockAutopilot::truth_at`], [`MockAutopilot::truth_between`],
+//!   [`MockAutopilot::truth_now`], [`MockAutopilot::boot_time`] (autopilot stamps →
+//!   simulation time), [`MockAutopilot::sim_time_at`] (wall instants → simulation time);
+//! - controls: [`MockAutopilot::stop_stream`] / [`MockAutopilot::resume_stream`],
+//!   [`MockAutopilot::set_link_down`], [`MockAutopilot::apply_touch`],
+//!   [`MockAutopilot::apply_wind`] (and `add_touch` / `add_wind` for full profiles),
+//!   [`MockAutopilot::reboot`];
+//! - what the daemon sent: [`MockAutopilot::received`], [`MockAutopilot::received_of`],
+//!   [`MockAutopilot::received_texts`] (STATUSTEXT reassembled), and waits, blocking or
+//!   async (`wait_for_received_async`, `wait_until_async`, `wait_sim_time_async`).
+//!
+//! A daemon that learns its system id from the autopilot speaks only after the
+//! autopilot's first HEARTBEAT: give it a `udpin:` endpoint and start the mock with
+//! [`MockBuilder::send_to`] its port (see `tests/mock_autopilot_link.rs` at the root).
+//!
 //! ```no_run
-//! use hil::autopilot::{MockAutopilot, MockConfig, Peer, Profile, World};
-//! use hil::scenario::Scenario;
-//! let loaded = Scenario::load("hil/scenarios/hover.toml").unwrap();
-//! let world = World::new(&loaded.scenario, &loaded.vehicle, None).unwrap();
-//! let peer = Peer::bind().unwrap();
-//! let mock = MockAutopilot::start(MockConfig::new(peer.endpoint(), Profile::px4()), world, &loaded.vehicle).unwrap();
-//! // ... talk to it through `peer`, then:
-//! let received = mock.received();
-//! mock.stop();
-//! # let _ = received;
+//! use hil::autopilot::{ids, MockBuilder, Profile};
+//! use nalgebra::Vector3;
+//! # fn daemon_port() -> std::net::SocketAddr { unimplemented!() }
+//! let mock = MockBuilder::load("hil/scenarios/hover.toml")
+//!     .unwrap()
+//!     .profile(Profile::ardupilot())
+//!     .seed(7)
+//!     .max_duration(25.0)
+//!     .send_to(daemon_port())
+//!     .start()
+//!     .unwrap();
+//! mock.wait_sim_time(8.0, std::time::Duration::from_secs(10));
+//! let t0 = mock.apply_touch(Vector3::new(0.0, 3.0, 0.0), Some(4.0)).unwrap();
+//! let truth = mock.truth_at(t0 + 1.0).unwrap(); // f_touch_w = (0, 3, 0) N
+//! mock.stop_stream(ids::ATTITUDE).unwrap();      // the daemon's odometry goes stale
+//! let texts = mock.received_texts();             // e.g. "contact detected ..."
+//! # let _ = (truth, texts);
 //! ```
 
 pub mod bridge;
