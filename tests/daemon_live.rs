@@ -12,28 +12,20 @@
 use std::path::PathBuf;
 use std::time::Duration;
 
-use hil::autopilot::{Endpoint, MockAutopilot, MockConfig, Profile, Received, SrRates, World};
-use hil::scenario::Scenario;
+use hil::autopilot::{ProfileKind, Received};
+use hil::demo::{prepare, Demo, DemoOptions};
 use nalgebra::Vector3;
-use whiskerd::config::{Config, WhiskerSource};
-use whiskerd::daemon::{run, RunContext, RunSummary};
+use whiskerd::config::WhiskerSource;
+use whiskerd::daemon::{run, RunSummary};
 use whiskerd::dialect::{self as d, MavMessage};
 use whiskerd::pipeline::{health, Report};
 use whiskerd::replay::{self, ReplayRun};
-use whiskerd::sensor::bus::SharedBus;
-use whiskerd::sensor::sampler::Sampler;
 
 /// Simulated seconds flown.
 const FLIGHT_S: f64 = 27.0;
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// A UDP port that was free a moment ago.
-fn free_udp_port() -> u16 {
-    let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
-    s.local_addr().unwrap().port()
 }
 
 struct Outcome {
@@ -44,46 +36,22 @@ struct Outcome {
     mock_system_id: u8,
 }
 
-fn fly(profile: Profile, source: WhiskerSource, tag: &str) -> Outcome {
-    let loaded = Scenario::load(root().join("hil/scenarios/daemon_check.toml")).unwrap();
-    let mut world = World::new(&loaded.scenario, &loaded.vehicle, None).unwrap();
-    let bus = if source == WhiskerSource::I2c {
-        world.take_bus()
-    } else {
-        None
-    };
-    // As PX4's onboard link and a companion computer are usually set up: the autopilot
-    // sends to the daemon's UDP port, the daemon answers to where the datagrams came from.
-    let port = free_udp_port();
-    let mut mc = MockConfig::new(Endpoint::UdpOut(format!("127.0.0.1:{port}")), profile);
-    mc.bridge = source == WhiskerSource::Mavlink;
-    mc.options.truth_rate_hz = Some(50.0);
-
-    let mut cfg = Config::load(root().join("config/hexarotor.toml")).unwrap();
+fn fly(profile: ProfileKind, source: WhiskerSource, tag: &str) -> Outcome {
     let dir = std::env::temp_dir().join(format!("whiskerd-live-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    cfg.daemon.autopilot = format!("udpin:127.0.0.1:{port}");
-    cfg.daemon.whisker_source = source;
-    cfg.daemon.record_dir = Some(dir.clone());
-
-    let mut ctx = RunContext::new(None);
+    let mut opts = DemoOptions::new(root().join("hil/scenarios/daemon_check.toml"));
+    opts.profile = profile;
+    opts.whiskers = source;
+    opts.record_dir = Some(dir.clone());
+    let Demo {
+        mock,
+        config: cfg,
+        context: mut ctx,
+        ..
+    } = prepare(&opts).unwrap();
     ctx.status_period = None;
-    ctx.offsets = vec![[0.0; 2]; cfg.whiskers.len()];
-    if source == WhiskerSource::I2c {
-        let mut bus = bus;
-        let sampler = Sampler::from_config(
-            &cfg,
-            &ctx.offsets,
-            |_path| bus.take().map(SharedBus::new).ok_or("bus already taken"),
-            ctx.clock.timebase(),
-        )
-        .unwrap();
-        ctx.sampler = Some(sampler.spawn(64).unwrap());
-    }
     let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
     ctx.estimates = Some(tx);
-    let mock = MockAutopilot::start(mc, world, &loaded.vehicle).unwrap();
-
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
         .build()
@@ -173,7 +141,11 @@ fn received_of(o: &Outcome, id: u32) -> Vec<&Received> {
 }
 
 fn statustexts(o: &Outcome) -> Vec<String> {
-    o.received
+    statustexts_of(&o.received)
+}
+
+fn statustexts_of(received: &[Received]) -> Vec<String> {
+    received
         .iter()
         .filter_map(|r| match &r.message {
             MavMessage::STATUSTEXT(s) => {
@@ -313,23 +285,103 @@ fn check(o: &Outcome) {
 
 #[test]
 fn px4_with_whisker_bridge() {
-    let o = fly(Profile::px4(), WhiskerSource::Mavlink, "px4");
+    let o = fly(ProfileKind::Px4, WhiskerSource::Mavlink, "px4");
     check(&o);
     assert!(o.summary.frontend.inputs > 0);
 }
 
 #[test]
 fn ardupilot_with_in_process_i2c() {
-    let o = fly(
-        Profile::ardupilot_with(SrRates::uniform(0.0)),
-        WhiskerSource::I2c,
-        "ardupilot",
-    );
+    let o = fly(ProfileKind::ArduPilot, WhiskerSource::I2c, "ardupilot");
     check(&o);
     // 50 Hz sampling in process.
     assert!(
         o.summary.whisker_cycles as f64 > 45.0 * FLIGHT_S,
         "{} whisker cycles",
         o.summary.whisker_cycles
+    );
+}
+
+#[test]
+fn stopped_odometry_sets_health_flags_and_recovers() {
+    let mut opts = DemoOptions::new(root().join("hil/scenarios/hover.toml"));
+    opts.whiskers = WhiskerSource::Mavlink;
+    let Demo {
+        mock,
+        config,
+        context: mut ctx,
+        ..
+    } = prepare(&opts).unwrap();
+    ctx.status_period = None;
+    let clock = ctx.clock;
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+    ctx.estimates = Some(tx);
+    // Every odometry source of the PX4 profile: ODOMETRY, ATTITUDE_QUATERNION,
+    // LOCAL_POSITION_NED.
+    let odometry_ids = [331u32, 31, 32];
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let mut marks = (0u64, 0u64);
+    let script = async {
+        tokio::time::sleep(Duration::from_secs(7)).await;
+        marks.0 = clock.now_us();
+        for id in odometry_ids {
+            mock.stop_stream(id).unwrap();
+        }
+        tokio::time::sleep(Duration::from_secs(3)).await;
+        marks.1 = clock.now_us();
+        for id in odometry_ids {
+            mock.resume_stream(id).unwrap();
+        }
+        tokio::time::sleep(Duration::from_secs(4)).await;
+    };
+    rt.block_on(run(config, ctx, script)).unwrap();
+    let (stop_us, resume_us) = marks;
+    let texts: Vec<String> = statustexts_of(&mock.received());
+    mock.stop();
+    let mut reports = Vec::new();
+    while let Ok(r) = rx.try_recv() {
+        reports.push(r);
+    }
+    let before: Vec<_> = reports
+        .iter()
+        .filter(|r| r.t_us + 500_000 < stop_us && r.t_us + 2_000_000 > stop_us)
+        .collect();
+    let during: Vec<_> = reports
+        .iter()
+        .filter(|r| r.t_us > stop_us + 800_000 && r.t_us < resume_us)
+        .collect();
+    let after: Vec<_> = reports
+        .iter()
+        .filter(|r| r.t_us > resume_us + 1_500_000)
+        .collect();
+    assert!(before.len() >= 10 && during.len() >= 15 && after.len() >= 15);
+    assert!(before.iter().all(|r| r.is_ok()));
+    for r in &during {
+        assert!(r.health & health::ODOMETRY_STALE != 0, "{:b}", r.health);
+        assert!(!r.is_ok(), "{:b}", r.health);
+    }
+    for r in &after {
+        assert!(
+            r.is_ok() && r.health & health::ODOMETRY_STALE == 0,
+            "{:b}",
+            r.health
+        );
+    }
+    assert!(
+        reports
+            .iter()
+            .any(|r| r.t_us > resume_us && r.health & health::RESET != 0),
+        "no RESET after recovery"
+    );
+    assert!(
+        texts.iter().any(|t| t.contains("odometry stale")),
+        "STATUSTEXTs: {texts:?}"
+    );
+    assert!(
+        texts.iter().any(|t| t.contains("recovered")),
+        "STATUSTEXTs: {texts:?}"
     );
 }

@@ -7,6 +7,7 @@
 pub mod aero;
 pub mod autopilot;
 pub mod controller;
+pub mod demo;
 pub mod i2c;
 pub mod imu;
 pub mod motor;

@@ -3,7 +3,11 @@
 //! ```text
 //! hil fly SCENARIO [--seed N] [--record FILE.tlog [--profile px4|ardupilot]]
 //! hil live SCENARIO [--autopilot ENDPOINT] [--profile px4|ardupilot] [--bridge] ...
+//! hil demo [SCENARIO] [--profile px4|ardupilot] [--bridge] [--seconds S] [--record DIR] [--gcs ENDPOINT]
 //! ```
+//!
+//! `demo` runs the whole system with no hardware: the mock autopilot flying the scenario in
+//! real time, the whiskers on the emulated I2C bus (or the bridge), and the daemon.
 //!
 //! Fast mode: the world is stepped as fast as the CPU allows and a per-phase summary of the
 //! truth is printed. `--record` writes the flight as the daemon would have recorded it
@@ -15,7 +19,7 @@ use hil::scenario::Scenario;
 use hil::sim::{Sim, StepOutput};
 use hil::trajectory::Phase;
 
-const USAGE: &str = "usage: hil fly SCENARIO [--seed N] [--record FILE.tlog [--profile px4|ardupilot]]\n       hil live SCENARIO [--autopilot ENDPOINT] [--profile px4|ardupilot] [--bridge] [--seed N] [--truth] [--sr HZ] [--speed X] [--odometry-ned]";
+const USAGE: &str = "usage: hil fly SCENARIO [--seed N] [--record FILE.tlog [--profile px4|ardupilot]]\n       hil demo [SCENARIO] [--profile px4|ardupilot] [--bridge] [--seconds S] [--record DIR] [--gcs ENDPOINT] [--seed N]\n       hil live SCENARIO [--autopilot ENDPOINT] [--profile px4|ardupilot] [--bridge] [--seed N] [--truth] [--sr HZ] [--speed X] [--odometry-ned]";
 
 /// Parsed command line of `hil fly`.
 #[derive(Debug, PartialEq)]
@@ -211,10 +215,131 @@ fn fly(a: &FlyArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `hil demo [SCENARIO] [--profile px4|ardupilot] [--bridge] [--seconds S] [--record DIR]
+/// [--gcs ENDPOINT] [--seed N]`: the mock autopilot flies the scenario in real time and the
+/// daemon estimates against it; estimates are printed beside the truth once a second.
+fn demo(args: &[String]) -> anyhow::Result<()> {
+    use hil::demo::{prepare, workspace_path, DemoOptions};
+    use whiskerd::config::WhiskerSource;
+    let mut opts = DemoOptions::new(workspace_path("hil/scenarios/four_phase.toml"));
+    let mut seconds: Option<f64> = None;
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        let mut value = || it.next().with_context(|| format!("{a} needs a value"));
+        match a.as_str() {
+            "--profile" => opts.profile = value()?.parse().map_err(anyhow::Error::msg)?,
+            "--bridge" => opts.whiskers = WhiskerSource::Mavlink,
+            "--seconds" => {
+                let v = value()?;
+                seconds = Some(
+                    v.parse::<f64>()
+                        .ok()
+                        .filter(|s| s.is_finite() && *s > 0.0)
+                        .with_context(|| format!("--seconds: `{v}` is not a positive number"))?,
+                );
+            }
+            "--record" => opts.record_dir = Some(value()?.into()),
+            "--gcs" => opts.outputs.push(value()?.clone()),
+            "--seed" => {
+                let v = value()?;
+                opts.seed = Some(
+                    v.parse::<u64>()
+                        .with_context(|| format!("--seed: `{v}` is not a non-negative integer"))?,
+                );
+            }
+            s if s.starts_with("--") => bail!("unknown option `{s}`\n{USAGE}"),
+            s => opts.scenario = s.into(),
+        }
+    }
+    let demo = prepare(&opts)?;
+    let hil::demo::Demo {
+        mock,
+        config,
+        mut context,
+        ..
+    } = demo;
+    println!(
+        "hil demo: {} as {:?}, whiskers {:?}; daemon on {}{}",
+        opts.scenario.display(),
+        opts.profile,
+        opts.whiskers,
+        config.daemon.autopilot,
+        seconds.map(|s| format!(", {s} s")).unwrap_or_default()
+    );
+    context.status_period = None;
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+    context.estimates = Some(tx);
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()?;
+    let mock = std::sync::Arc::new(mock);
+    let m = mock.clone();
+    let summary = rt.block_on(async move {
+        let printer = async {
+            let mut last_print = std::time::Instant::now();
+            while let Some(r) = rx.recv().await {
+                if last_print.elapsed() < std::time::Duration::from_secs(1) {
+                    continue;
+                }
+                last_print = std::time::Instant::now();
+                print_estimate(&r, m.truth_now().as_ref());
+            }
+        };
+        let stop = async {
+            let started = std::time::Instant::now();
+            loop {
+                tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+                if m.finished() || seconds.is_some_and(|s| started.elapsed().as_secs_f64() >= s) {
+                    break;
+                }
+            }
+        };
+        let shutdown = async {
+            tokio::select! {
+                _ = stop => {}
+                _ = tokio::signal::ctrl_c() => {}
+            }
+        };
+        let daemon = whiskerd::daemon::run(config, context, shutdown);
+        tokio::select! {
+            s = daemon => s,
+            _ = printer => unreachable!("the estimate channel outlives the daemon"),
+        }
+    })?;
+    println!(
+        "daemon: {} estimates, {} messages published, {} inputs ({} late), recording {:?}",
+        summary.pipeline.estimates,
+        summary.published,
+        summary.pipeline.processed,
+        summary.pipeline.late,
+        summary.recording
+    );
+    if let Ok(m) = std::sync::Arc::try_unwrap(mock) {
+        m.stop();
+    }
+    Ok(())
+}
+
+fn print_estimate(r: &whiskerd::pipeline::Report, truth: Option<&hil::sim::Truth>) {
+    let v = |x: &nalgebra::Vector3<f64>| format!("{:6.2} {:6.2} {:6.2}", x.x, x.y, x.z);
+    let e = &r.estimate;
+    println!(
+        "t {:8.1}  wind NED {} (truth {})  touch NED {} N (truth {})  drag {} N  [{}]",
+        truth.map_or(f64::NAN, |t| t.t),
+        v(&e.v_wind_w.mean),
+        truth.map_or("-".into(), |t| v(&t.v_wind_w)),
+        v(&e.f_touch_w.mean),
+        truth.map_or("-".into(), |t| v(&t.f_touch_w)),
+        v(&e.f_drag_w.mean),
+        whiskerd::pipeline::health::describe(r.health)
+    );
+}
+
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     match args.first().map(String::as_str) {
         Some("fly") => fly(&parse_fly(&args[1..])?),
+        Some("demo") => demo(&args[1..]),
         Some("live") => Ok(hil::autopilot::live::run_live(
             &hil::autopilot::live::parse_live(&args[1..])?,
         )?),
