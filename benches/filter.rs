@@ -11,7 +11,9 @@
 //! Instruction counts (repeatable on a loaded machine, unlike wall time): with
 //! `WHISKERD_BENCH_ICOUNT=N` in the environment the binary skips criterion and runs each
 //! operation N times through a non-inlined `op_*` function, for
-//! `valgrind --tool=callgrind` (inclusive cost of each `op_*` divided by N).
+//! `valgrind --tool=callgrind` (inclusive cost of each `op_*` divided by N);
+//! `WHISKERD_BENCH_OP=op_cycle` runs that one only (CPU time with `perf stat -e task-clock`,
+//! minus a run with N = 0 for the set-up).
 
 use criterion::{BatchSize, Criterion};
 use nalgebra::Vector3;
@@ -181,10 +183,11 @@ macro_rules! icount_ops {
                 op(f, s)
             }
         )*
-        fn icount(n: usize) {
+        fn icount(n: usize, only: Option<&str>) {
             let s = setup();
             $(
-                for _ in 0..n {
+                let skip = only.is_some_and(|o| o != stringify!($name));
+                for _ in 0..if skip { 0 } else { n } {
                     let mut f = s.f0.clone();
                     $name(black_box(&mut f), &s);
                     black_box(&f);
@@ -209,7 +212,7 @@ icount_ops! {
 fn main() {
     if let Some(n) = std::env::var_os("WHISKERD_BENCH_ICOUNT") {
         let n = n.to_str().and_then(|s| s.parse().ok()).unwrap_or(10);
-        icount(n);
+        icount(n, std::env::var("WHISKERD_BENCH_OP").ok().as_deref());
         return;
     }
     let mut c = Criterion::default()

@@ -648,7 +648,7 @@ pub(crate) fn validate_odometry(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::estimator::state::idx;
+    use crate::model::relative_airflow_b;
     use nalgebra::{UnitQuaternion, Vector2};
 
     fn running() -> WindForceFilter {
@@ -719,6 +719,90 @@ mod tests {
             f.update_odometry(0, &odom),
             Err(EstimatorError::NotPositiveDefinite { stage: "odometry" })
         );
+    }
+
+    /// A filter after 1 s of synthetic flight in wind: a dense, correlated covariance.
+    fn converging() -> WindForceFilter {
+        use crate::estimator::synthetic::{Scenario, SyntheticRun};
+        let cfg =
+            Config::from_toml_str(include_str!("../../config/hexarotor.toml"), "h.toml").unwrap();
+        let sc = Scenario {
+            wind_w: Vector3::new(2.0, -1.0, 0.0),
+            ..Scenario::default()
+        };
+        let mut gen = SyntheticRun::new(&cfg, sc, 3);
+        let mut f = WindForceFilter::new(&cfg).unwrap();
+        while gen.time_us() < 1_000_000 {
+            for ev in gen.events().into_iter().flatten() {
+                let _ = ev.apply_to(&mut f);
+            }
+            gen.advance();
+        }
+        f
+    }
+
+    #[test]
+    fn permuted_square_root_reproduces_the_covariance() {
+        let f = converging();
+        let s = f.sigma_offsets().unwrap();
+        let g2 = f.weights.gamma * f.weights.gamma;
+        let err = (s * s.transpose() / g2 - f.p).abs().max();
+        assert!(err < 1e-12 * f.p.abs().max(), "{err}");
+        // The structure the filter relies on: the columns after the rotational ones leave
+        // the rotational states exactly at the mean, the last three move p only.
+        for j in ROT_ROWS..N_ERR {
+            assert!(s
+                .column(j)
+                .fixed_rows::<ROT_ROWS>(0)
+                .iter()
+                .all(|v| *v == 0.0));
+        }
+        for j in N_ERR - 3..N_ERR {
+            for r in (0..N_ERR).filter(|r| !(idx::P..idx::P + 3).contains(r)) {
+                assert_eq!(s[(r, j)], 0.0);
+            }
+        }
+        // Not positive definite: no factor.
+        let mut g = f.clone();
+        g.p[(idx::V, idx::V)] = -1.0;
+        assert!(g.sigma_offsets().is_none());
+    }
+
+    #[test]
+    fn measurement_ut_skips_exactly_the_points_h_ignores() {
+        // The airflow map depends on attitude, v and wind only: declaring that must give
+        // the update of declaring every block, with fewer evaluations.
+        let f = converging();
+        let z =
+            relative_airflow_b(&f.x.q_wb, &f.x.v_wind_w, &f.x.v_w) + Vector3::new(0.2, -0.1, 0.1);
+        let r = Vector3::repeat(0.09);
+        let mut runs = Vec::new();
+        for depends in [
+            &[idx::ATT, idx::V, idx::V_WIND][..],
+            &[
+                idx::ATT,
+                idx::OMEGA,
+                idx::P,
+                idx::V,
+                idx::F_TOUCH,
+                idx::V_WIND,
+            ][..],
+        ] {
+            let mut g = f.clone();
+            let mut calls = 0;
+            let out = g
+                .ut_update::<3>(Source::Airflow, &z, &r, 3, depends, |x| {
+                    calls += 1;
+                    relative_airflow_b(&x.q_wb, &x.v_wind_w, &x.v_w)
+                })
+                .unwrap();
+            assert!(matches!(out, UpdateOutcome::Fused { .. }), "{out:?}");
+            runs.push((g, calls));
+        }
+        let ((a, calls_a), (b, calls_b)) = (&runs[0], &runs[1]);
+        assert_eq!((*calls_a, *calls_b), (1 + 2 * 12, 1 + 2 * 18));
+        assert!(a.x.boxminus(&b.x).norm() < 1e-12);
+        assert!((a.p - b.p).abs().max() < 1e-12 * f.p.abs().max());
     }
 
     #[test]
