@@ -24,6 +24,14 @@ use whiskerd::replay::{self, ReplayRun};
 /// Simulated seconds flown.
 const FLIGHT_S: f64 = 27.0;
 
+/// The flights run one at a time: each is a real-time simulation plus the daemon, and on
+/// a 2-core CI machine two at once starve each other's 200 Hz streams.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
+}
+
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
 }
@@ -285,6 +293,7 @@ fn check(o: &Outcome) {
 
 #[test]
 fn px4_with_whisker_bridge() {
+    let _one = serial();
     let o = fly(ProfileKind::Px4, WhiskerSource::Mavlink, "px4");
     check(&o);
     assert!(o.summary.frontend.inputs > 0);
@@ -292,6 +301,7 @@ fn px4_with_whisker_bridge() {
 
 #[test]
 fn ardupilot_with_in_process_i2c() {
+    let _one = serial();
     let o = fly(ProfileKind::ArduPilot, WhiskerSource::I2c, "ardupilot");
     check(&o);
     // 50 Hz sampling in process.
@@ -304,6 +314,7 @@ fn ardupilot_with_in_process_i2c() {
 
 #[test]
 fn stopped_odometry_sets_health_flags_and_recovers() {
+    let _one = serial();
     let mut opts = DemoOptions::new(root().join("hil/scenarios/hover.toml"));
     opts.whiskers = WhiskerSource::Mavlink;
     let Demo {
@@ -325,7 +336,7 @@ fn stopped_odometry_sets_health_flags_and_recovers() {
         .unwrap();
     let mut marks = (0u64, 0u64);
     let script = async {
-        tokio::time::sleep(Duration::from_secs(7)).await;
+        tokio::time::sleep(Duration::from_secs(9)).await;
         marks.0 = clock.now_us();
         for id in odometry_ids {
             mock.stop_stream(id).unwrap();
@@ -358,7 +369,14 @@ fn stopped_odometry_sets_health_flags_and_recovers() {
         .filter(|r| r.t_us > resume_us + 1_500_000)
         .collect();
     assert!(before.len() >= 10 && during.len() >= 15 && after.len() >= 15);
-    assert!(before.iter().all(|r| r.is_ok()));
+    assert!(
+        before.iter().all(|r| r.is_ok()),
+        "{:?}",
+        before
+            .iter()
+            .map(|r| health::describe(r.health))
+            .collect::<Vec<_>>()
+    );
     for r in &during {
         assert!(r.health & health::ODOMETRY_STALE != 0, "{:b}", r.health);
         assert!(!r.is_ok(), "{:b}", r.health);
