@@ -27,7 +27,8 @@
 //! Before the requests take effect (the first step) PX4 streams its onboard defaults.
 //!
 //! WHISKER_RAW carries the field the simulator puts at each chip (noise, misalignment and
-//! spikes included) in the chip frame [µT], stamped with the world's boot clock, status
+//! spikes included) in the chip frame [µT], stamped on the daemon's clock (the record
+//! timeline, as the live daemon stamps its sampler's readings: `time_usec` = record time), status
 //! OK (a spike is not something the chip can know; the daemon's outlier filter must find
 //! it) and temperature NaN (not measured). Fast mode does not go through the emulated
 //! I2C bus, so the readings are not quantised to the chip's LSB.
@@ -173,7 +174,9 @@ impl FastRecorder {
             self.request_streams(t)?;
         }
         if step.whiskers_due {
-            let time_usec = sim_us(t);
+            // The daemon's own readings are stamped on its clock, which is the recording's
+            // timeline (see `whiskerd::daemon::run`): record time = sample time.
+            let time_usec = self.opts.epoch_us + sim_us(t);
             for r in sim.whisker_readings() {
                 let m = MavMessage::WHISKER_RAW(WHISKER_RAW_DATA {
                     time_usec,

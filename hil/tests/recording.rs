@@ -187,7 +187,8 @@ fn short_hover_recording_reads_back_exactly() {
             let MavMessage::WHISKER_RAW(w) = &r.message else {
                 panic!()
             };
-            assert_eq!(r.timestamp_us, epoch + w.time_usec);
+            // The daemon's clock is the record timeline.
+            assert_eq!(r.timestamp_us, w.time_usec);
             assert_eq!(r.header.component_id, DAEMON_COMPONENT);
             assert_eq!(w.sensor_id, truth.id);
             assert_eq!(

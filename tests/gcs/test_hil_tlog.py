@@ -45,8 +45,8 @@ def test_hil_recording_decodes_with_exact_counts(dialect):
             assert m.autopilot == dialect.MAV_AUTOPILOT_PX4
         elif kind == "WHISKER_RAW":
             assert m.get_srcComponent() == 191
-            # Stamped with the world's boot clock: record time = epoch + time_usec.
-            assert m._timestamp == pytest.approx(epoch_s + m.time_usec * 1e-6, abs=1e-6)
+            # Stamped on the daemon's clock, which is the record timeline.
+            assert m._timestamp == pytest.approx(m.time_usec * 1e-6, abs=1e-6)
             assert m.status == dialect.WHISKER_STATUS_OK
             assert math.isnan(m.temperature)
             assert abs(m.bz) > 1000.0  # the magnet's field at the chip [µT]
