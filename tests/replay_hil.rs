@@ -1,0 +1,79 @@
+//! `whiskerd replay` of a fast-mode recording of the simulated world (`hil fly --record`):
+//! the recording the daemon would have made must give the estimates the live daemon gives.
+//! Wind-phase accuracy of the four-phase experiment's first 35 s (hover, blowers on), from
+//! the replay's own truth alignment (WHISKER_SIM_TRUTH).
+
+use hil::recording::{record_flight, RecordingOptions};
+use hil::scenario::Scenario;
+use hil::sim::Sim;
+use std::path::PathBuf;
+use whiskerd::record::{TlogWriter, WriterOptions};
+use whiskerd::replay::{read_files, rmse, run_records};
+
+#[test]
+fn replay_of_a_fast_mode_recording_tracks_the_truth() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let loaded = Scenario::load(root.join("hil/scenarios/four_phase.toml")).unwrap();
+    let mut sim = Sim::new(&loaded.scenario, &loaded.vehicle, None).unwrap();
+    let path =
+        std::env::temp_dir().join(format!("whiskerd-replay-hil-{}.tlog", std::process::id()));
+    let w = TlogWriter::create(
+        &path,
+        WriterOptions {
+            overwrite: true,
+            ..WriterOptions::default()
+        },
+    )
+    .unwrap();
+    record_flight(
+        &mut sim,
+        w,
+        RecordingOptions::for_scenario(&loaded.scenario),
+        Some(35.0),
+    )
+    .unwrap();
+    let records = read_files(std::slice::from_ref(&path)).unwrap();
+    let _ = std::fs::remove_file(&path);
+    let run = run_records(&loaded.vehicle, &[], &records).unwrap();
+    let reports = run.reports();
+    assert!(reports.len() > 340, "{} estimates", reports.len());
+    let t_of = |sim_s: f64| {
+        let k = run
+            .truth
+            .partition_point(|t| (t.sim_time_us as f64) < sim_s * 1e6);
+        run.truth[k.min(run.truth.len() - 1)].t_us
+    };
+    let bad: Vec<String> = reports
+        .iter()
+        .filter(|r| r.t_us > t_of(6.0) && r.t_us < t_of(19.0))
+        .filter(|r| !r.is_ok() || r.health & whiskerd::pipeline::health::NOT_SEPARABLE != 0)
+        .map(|r| {
+            format!(
+                "{} {}",
+                r.t_us,
+                whiskerd::pipeline::health::describe(r.health)
+            )
+        })
+        .collect();
+    // In the hover every estimate is separable (the whiskers are fused). With the blowers
+    // on, the whisker gate rejects most cycles after ~2 s (the truth's whisker physics is
+    // richer than the filter's model; issue 7), which this test does not hide: it only
+    // bounds the errors there.
+    assert!(bad.is_empty(), "whiskers not fused in the hover: {bad:?}");
+    // Hover (no wind): RMSE per axis.
+    let (hover, n) = rmse(&run, t_of(8.0), t_of(19.0)).unwrap();
+    assert!(n >= 100);
+    // Blowers on (3.6 m/s from the south).
+    let (wind, m) = rmse(&run, t_of(25.0), t_of(35.0)).unwrap();
+    assert!(m >= 90);
+    eprintln!("hover {hover:?}\nwind {wind:?}");
+    // [quantity][axis]: 0 v_air_b, 1 v_wind_w, 2 f_drag_w, 3 f_touch_w. Horizontal axes
+    // tight in the hover, looser with the blowers; vertical loose (propeller wash and the
+    // 10 % thrust error, issue 7).
+    for k in 0..2 {
+        assert!(hover[1][k] < 0.2 && wind[1][k] < 1.0, "wind axis {k}");
+        assert!(hover[3][k] < 0.3 && wind[3][k] < 0.9, "touch axis {k}");
+    }
+    assert!(hover[1][2] < 1.2 && wind[1][2] < 1.2, "vertical wind");
+    assert!(hover[3][2] < 1.7 && wind[3][2] < 1.7, "vertical touch");
+}
