@@ -1,7 +1,7 @@
 //! The `hil` command line: fly a scenario of the simulated world.
 //!
 //! ```text
-//! hil fly SCENARIO [--seed N] [--record FILE.tlog [--profile px4|ardupilot]]
+//! hil fly SCENARIO [--seed N] [--out|--record FILE.tlog [--profile px4|ardupilot]]
 //! hil live SCENARIO [--autopilot ENDPOINT] [--profile px4|ardupilot] [--bridge] ...
 //! hil demo [SCENARIO] [--profile px4|ardupilot] [--bridge] [--seconds S] [--record DIR] [--gcs ENDPOINT]
 //! ```
@@ -19,7 +19,7 @@ use hil::scenario::Scenario;
 use hil::sim::{Sim, StepOutput};
 use hil::trajectory::Phase;
 
-const USAGE: &str = "usage: hil fly SCENARIO [--seed N] [--record FILE.tlog [--profile px4|ardupilot]]\n       hil demo [SCENARIO] [--profile px4|ardupilot] [--bridge] [--seconds S] [--record DIR] [--gcs ENDPOINT] [--seed N]\n       hil live SCENARIO [--autopilot ENDPOINT] [--profile px4|ardupilot] [--bridge] [--seed N] [--truth] [--sr HZ] [--speed X] [--odometry-ned]";
+const USAGE: &str = "usage: hil fly SCENARIO [--seed N] [--out|--record FILE.tlog [--profile px4|ardupilot]]\n       hil demo [SCENARIO] [--profile px4|ardupilot] [--bridge] [--seconds S] [--record DIR] [--gcs ENDPOINT] [--seed N]\n       hil live SCENARIO [--autopilot ENDPOINT] [--profile px4|ardupilot] [--bridge] [--seed N] [--truth] [--sr HZ] [--speed X] [--odometry-ned]";
 
 /// Parsed command line of `hil fly`.
 #[derive(Debug, PartialEq)]
@@ -45,8 +45,13 @@ fn parse_fly(args: &[String]) -> anyhow::Result<FlyArgs> {
                         .with_context(|| format!("--seed: `{v}` is not a non-negative integer"))?,
                 );
             }
-            "--record" => {
-                record = Some(it.next().context("--record needs a file")?.into());
+            // `--out` is the issue's name for it.
+            "--record" | "--out" => {
+                record = Some(
+                    it.next()
+                        .with_context(|| format!("{a} needs a file"))?
+                        .into(),
+                );
             }
             "--profile" => {
                 let v = it.next().context("--profile needs a value")?;
@@ -375,6 +380,10 @@ mod tests {
             (
                 vec!["--record", "f.tlog", "--profile", "ardupilot", "a.toml"],
                 ("a.toml", None, Some("f.tlog"), ArduPilot),
+            ),
+            (
+                vec!["a.toml", "--out", "g.tlog"],
+                ("a.toml", None, Some("g.tlog"), Px4),
             ),
         ];
         for (args, (sc, seed, record, profile)) in ok {
