@@ -31,7 +31,7 @@ fn main() -> anyhow::Result<()> {
         Some("replay") => replay_cmd(&args[2..]),
         _ => anyhow::bail!(
             "usage: whiskerd run --config FILE | replay FILE.tlog... [--config FILE] [--out FILE] [--csv FILE] [--window S]\n       \
-             | check-config FILE | sensors --config FILE | calibrate --config FILE [--out FILE]"
+             | export FILE.tlog --csv DIR | check-config FILE | sensors --config FILE | calibrate --config FILE [--out FILE]"
         ),
     }
 }
