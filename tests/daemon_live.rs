@@ -362,7 +362,9 @@ fn stopped_odometry_sets_health_flags_and_recovers() {
         .collect();
     let during: Vec<_> = reports
         .iter()
-        .filter(|r| r.t_us > stop_us + 800_000 && r.t_us < resume_us)
+        // Estimate times are sample times: odometry sent just after the resume carries a
+        // sample time up to its latency before `resume_us`, so the window ends 200 ms early.
+        .filter(|r| r.t_us > stop_us + 800_000 && r.t_us + 200_000 < resume_us)
         .collect();
     let after: Vec<_> = reports
         .iter()
