@@ -23,30 +23,10 @@
 
 use whiskerd::dialect::WHISKER_SIM_TRUTH_ID;
 
-/// MAVLink message ids the mock can send.
+/// MAVLink message ids the mock can send: the link's ids (one table for both sides) and
+/// the replies only the autopilot sends.
 pub mod ids {
-    /// HEARTBEAT.
-    pub const HEARTBEAT: u32 = 0;
-    /// SCALED_IMU.
-    pub const SCALED_IMU: u32 = 26;
-    /// RAW_IMU.
-    pub const RAW_IMU: u32 = 27;
-    /// ATTITUDE.
-    pub const ATTITUDE: u32 = 30;
-    /// ATTITUDE_QUATERNION.
-    pub const ATTITUDE_QUATERNION: u32 = 31;
-    /// LOCAL_POSITION_NED.
-    pub const LOCAL_POSITION_NED: u32 = 32;
-    /// SERVO_OUTPUT_RAW.
-    pub const SERVO_OUTPUT_RAW: u32 = 36;
-    /// HIGHRES_IMU.
-    pub const HIGHRES_IMU: u32 = 105;
-    /// TIMESYNC.
-    pub const TIMESYNC: u32 = 111;
-    /// ODOMETRY.
-    pub const ODOMETRY: u32 = 331;
-    /// ACTUATOR_OUTPUT_STATUS.
-    pub const ACTUATOR_OUTPUT_STATUS: u32 = 375;
+    pub use whiskerd::link::streams::msg_id::*;
     /// COMMAND_ACK.
     pub const COMMAND_ACK: u32 = 77;
     /// STATUSTEXT.
