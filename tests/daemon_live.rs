@@ -405,3 +405,107 @@ fn stopped_odometry_sets_health_flags_and_recovers() {
         "STATUSTEXTs: {texts:?}"
     );
 }
+
+/// The stream watchdog (`link::streams`): the autopilot forgets every requested interval
+/// without rebooting (its HEARTBEAT goes on, its clock does not restart), as when PX4
+/// restarts a MAVLink instance; the daemon notices the silent streams and re-requests
+/// them, once each. Then one stream stays silent although its requests are acknowledged
+/// (a dead source): re-requested with back-off (1.5 s, then 3 s), counted.
+#[test]
+fn watchdog_rerequests_streams_the_autopilot_forgot() {
+    use whiskerd::link::streams::msg_id;
+    let _one = serial();
+    let mut opts = DemoOptions::new(root().join("hil/scenarios/hover.toml"));
+    opts.profile = ProfileKind::ArduPilot; // SRx = 0: nothing flows unless requested
+    opts.whiskers = WhiskerSource::Mavlink;
+    let Demo {
+        mock,
+        config,
+        context: mut ctx,
+        ..
+    } = prepare(&opts).unwrap();
+    ctx.status_period = None;
+    let clock = ctx.clock;
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+    ctx.estimates = Some(tx);
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let requested = [
+        msg_id::ATTITUDE,
+        msg_id::LOCAL_POSITION_NED,
+        msg_id::SCALED_IMU,
+        msg_id::SERVO_OUTPUT_RAW,
+    ];
+    let mut marks = (0.0, 0.0, 0u64);
+    let script = async {
+        tokio::time::sleep(Duration::from_secs(5)).await;
+        marks.0 = mock.forget_intervals().unwrap();
+        tokio::time::sleep(Duration::from_secs(4)).await;
+        marks.2 = clock.now_us();
+        marks.1 = mock.stop_stream(msg_id::SCALED_IMU).unwrap();
+        tokio::time::sleep(Duration::from_secs(6)).await;
+    };
+    let summary = rt.block_on(run(config, ctx, script)).unwrap();
+    let (forgot_t, muted_t, muted_us) = marks;
+    let received = mock.received();
+    mock.stop();
+    let mut reports = Vec::new();
+    while let Ok(r) = rx.try_recv() {
+        reports.push(r);
+    }
+    // SET_MESSAGE_INTERVAL requests by stream, in simulation time.
+    let requests = |id: u32, from: f64, to: f64| -> Vec<f64> {
+        received
+            .iter()
+            .filter(|r| r.t >= from && r.t < to)
+            .filter_map(|r| match &r.message {
+                MavMessage::COMMAND_LONG(c)
+                    if c.command == d::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL
+                        && c.param1 as u32 == id =>
+                {
+                    Some(r.t)
+                }
+                _ => None,
+            })
+            .collect()
+    };
+    for id in requested {
+        // Requested once at the start, acknowledged, flowing.
+        assert_eq!(requests(id, 0.0, forgot_t).len(), 1, "stream {id}");
+        // Forgotten: re-requested once, 1 s (the stopped-stream timeout) to 2 s later
+        // (one re-request per 100 ms poll, HEARTBEAT heard since), and flowing again.
+        let again = requests(id, forgot_t, muted_t);
+        assert_eq!(again.len(), 1, "stream {id}: {again:?}");
+        let dt = again[0] - forgot_t;
+        assert!((0.95..2.0).contains(&dt), "stream {id} re-requested after {dt} s");
+    }
+    // Muted (acknowledged but silent): re-requested with back-off.
+    let imu = requests(msg_id::SCALED_IMU, muted_t, f64::MAX);
+    assert_eq!(imu.len(), 3, "{imu:?}");
+    let (g1, g2) = (imu[1] - imu[0], imu[2] - imu[1]);
+    assert!((1.3..1.8).contains(&g1) && (2.8..3.3).contains(&g2), "{imu:?}");
+    for id in [msg_id::ATTITUDE, msg_id::SERVO_OUTPUT_RAW] {
+        assert!(requests(id, muted_t, f64::MAX).is_empty(), "stream {id}");
+    }
+    assert_eq!(summary.link.stream_stops, 5);
+    assert_eq!(summary.link.stream_rerequests, 4 + 3);
+    // The estimates came back after the forgetting and stay OK with the IMU muted (the
+    // filter does not use it); the IMU_STALE flag says it is missing.
+    let ok_before_mute = reports
+        .iter()
+        .filter(|r| r.t_us + 500_000 < muted_us && r.t_us + 1_500_000 > muted_us)
+        .collect::<Vec<_>>();
+    assert!(ok_before_mute.len() >= 8);
+    assert!(ok_before_mute.iter().all(|r| r.is_ok()), "not OK before the mute");
+    let late: Vec<_> = reports
+        .iter()
+        .filter(|r| r.t_us > muted_us + 2_000_000)
+        .collect();
+    assert!(late.len() >= 20);
+    for r in late {
+        assert!(r.is_ok(), "{:b}", r.health);
+        assert!(r.health & health::IMU_STALE != 0, "{:b}", r.health);
+    }
+}

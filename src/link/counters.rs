@@ -78,6 +78,11 @@ counters! {
     connect_failures,
     /// Autopilot clock resets (reboots) seen by the time alignment.
     clock_resets,
+    /// Requested streams that stopped while the autopilot's HEARTBEAT was heard (silent
+    /// episodes of the stream watchdog, `streams` module).
+    stream_stops,
+    /// SET_MESSAGE_INTERVAL re-requests the stream watchdog sent.
+    stream_rerequests,
 }
 
 impl CounterSnapshot {

@@ -8,6 +8,19 @@
 //! requested rate (an autopilot that ignores commands but already streams), or when it
 //! gives up (logged, the stream is marked [`StreamState::GaveUp`]).
 //!
+//! **Watchdog.** A stream that has flowed and then stays silent for longer than its
+//! timeout (`max(stale_min_us, stale_periods` requested intervals`)`) while the autopilot
+//! is demonstrably alive (a HEARTBEAT heard after the stream's last message, and recently)
+//! is re-requested: the autopilot forgot the interval (PX4 restarted its MAVLink instance
+//! or rebooted without the clock reset being seen, another client turned the stream off).
+//! Re-requests go out at once, then with exponential back-off (`retry_us`, doubling, capped
+//! at `rerequest_max_us`) for as long as the stream stays silent and the HEARTBEAT is heard;
+//! they do not occupy the one in-flight slot (the stream coming back is the success, the ACK
+//! is not needed). Each silent episode is logged once when it starts and once when the
+//! stream is back, and counted ([`StreamRequester::watchdog_stats`]). While the HEARTBEAT is
+//! not heard either, nothing is sent: the link is down or the autopilot is rebooting, and
+//! the clock-reset path ([`StreamRequester::restart`]) asks for everything again.
+//!
 //! Pure logic over integer microseconds on the daemon's clock.
 
 use std::fmt;
@@ -158,6 +171,17 @@ pub struct RequesterConfig {
     pub flowing_fraction: f64,
     /// Rate-measurement window [µs].
     pub rate_window_us: i64,
+    /// Watchdog: a flowing stream silent for longer than the larger of this [µs] and
+    /// `stale_periods` requested intervals has stopped.
+    pub stale_min_us: i64,
+    /// Watchdog: the stopped-stream timeout in requested intervals.
+    pub stale_periods: f64,
+    /// Watchdog: the autopilot counts as alive while its last HEARTBEAT is this recent
+    /// [µs] (and newer than the silent stream's last message).
+    pub heartbeat_timeout_us: i64,
+    /// Watchdog: longest wait between re-requests of a silent stream [µs] (the first
+    /// wait is `retry_us`, doubling up to this).
+    pub rerequest_max_us: i64,
 }
 
 impl Default for RequesterConfig {
@@ -167,6 +191,10 @@ impl Default for RequesterConfig {
             max_attempts: 5,
             flowing_fraction: 0.7,
             rate_window_us: 1_000_000,
+            stale_min_us: 1_000_000,
+            stale_periods: 10.0,
+            heartbeat_timeout_us: 3_000_000,
+            rerequest_max_us: 30_000_000,
         }
     }
 }
@@ -199,6 +227,19 @@ pub struct IntervalCommand {
     pub confirmation: u8,
 }
 
+/// One silent episode of a stream that had been flowing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Silence {
+    /// When the watchdog noticed it [µs].
+    since_us: i64,
+    /// Re-requests sent in this episode.
+    sends: u32,
+    /// Next re-request due [µs].
+    next_us: i64,
+    /// Wait after the next re-request [µs].
+    delay_us: i64,
+}
+
 #[derive(Debug, Clone)]
 struct Entry {
     req: StreamRequest,
@@ -208,6 +249,19 @@ struct Entry {
     window_start: Option<i64>,
     window_count: u32,
     rate_hz: f64,
+    last_seen: Option<i64>,
+    silence: Option<Silence>,
+}
+
+/// Counters of the watchdog (see the module documentation).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct WatchdogStats {
+    /// Silent episodes started (a flowing stream stopped while the HEARTBEAT was heard).
+    pub episodes: u64,
+    /// Episodes that ended with the stream flowing again.
+    pub recovered: u64,
+    /// SET_MESSAGE_INTERVAL re-requests sent.
+    pub rerequests: u64,
 }
 
 /// One-in-flight SET_MESSAGE_INTERVAL requester.
@@ -216,6 +270,8 @@ pub struct StreamRequester {
     cfg: RequesterConfig,
     entries: Vec<Entry>,
     in_flight: Option<usize>,
+    last_heartbeat: Option<i64>,
+    watchdog: WatchdogStats,
 }
 
 impl StreamRequester {
@@ -231,22 +287,40 @@ impl StreamRequester {
                 window_start: None,
                 window_count: 0,
                 rate_hz: 0.0,
+                last_seen: None,
+                silence: None,
             })
             .collect();
         Self {
             cfg,
             entries,
             in_flight: None,
+            last_heartbeat: None,
+            watchdog: WatchdogStats::default(),
         }
     }
 
-    /// Starts over (e.g. after an autopilot reboot): every stream back to pending.
+    /// Starts over (e.g. after an autopilot reboot): every stream back to pending (a
+    /// silent episode in progress ends; the regular requests take over).
     pub fn restart(&mut self) {
         for e in &mut self.entries {
             e.state = StreamState::Pending;
             e.attempts = 0;
+            e.silence = None;
         }
         self.in_flight = None;
+    }
+
+    /// The watchdog's counters.
+    pub fn watchdog_stats(&self) -> WatchdogStats {
+        self.watchdog
+    }
+
+    /// Whether stream `msg_id` is in a silent episode (being re-requested).
+    pub fn is_silent(&self, msg_id: u32) -> bool {
+        self.entries
+            .iter()
+            .any(|e| e.req.msg_id == msg_id && e.silence.is_some())
     }
 
     /// (message id, state, measured rate [Hz]) of every stream.
@@ -282,12 +356,25 @@ impl StreamRequester {
 
     /// Called for every message received from the autopilot.
     pub fn on_message(&mut self, msg_id: u32, now_us: i64) {
+        if msg_id == msg_id::HEARTBEAT {
+            self.last_heartbeat = Some(now_us);
+        }
         let Some(i) = self.entries.iter().position(|e| e.req.msg_id == msg_id) else {
             return;
         };
         let frac = self.cfg.flowing_fraction;
         let win = self.cfg.rate_window_us;
         let e = &mut self.entries[i];
+        e.last_seen = Some(now_us);
+        if let Some(s) = e.silence.take() {
+            self.watchdog.recovered += 1;
+            tracing::info!(
+                msg_id,
+                silent_s = (now_us - s.since_us) as f64 * 1e-6,
+                rerequests = s.sends,
+                "stream flowing again"
+            );
+        }
         match e.window_start {
             None => {
                 e.window_start = Some(now_us);
@@ -369,14 +456,77 @@ impl StreamRequester {
                 return Some(Self::send(e, now_us));
             }
         }
-        let i = self
+        if let Some(i) = self
             .entries
             .iter()
-            .position(|e| e.state == StreamState::Pending)?;
-        self.in_flight = Some(i);
+            .position(|e| e.state == StreamState::Pending)
+        {
+            self.in_flight = Some(i);
+            let e = &mut self.entries[i];
+            e.state = StreamState::AwaitingAck;
+            return Some(Self::send(e, now_us));
+        }
+        self.watchdog_poll(now_us)
+    }
+
+    /// The stopped-stream timeout of an entry [µs].
+    fn stale_us(&self, e: &Entry) -> i64 {
+        let periods = self.cfg.stale_periods * 1e6 / e.req.rate_hz.max(1e-3);
+        self.cfg.stale_min_us.max(periods.min(i64::MAX as f64) as i64)
+    }
+
+    /// The watchdog: starts silent episodes and sends their due re-requests (one per
+    /// call). Only called with nothing in flight and nothing pending.
+    fn watchdog_poll(&mut self, now_us: i64) -> Option<IntervalCommand> {
+        let hb = self.last_heartbeat?;
+        if now_us - hb > self.cfg.heartbeat_timeout_us {
+            return None;
+        }
+        let mut due: Option<usize> = None;
+        for i in 0..self.entries.len() {
+            let stale = self.stale_us(&self.entries[i]);
+            let e = &mut self.entries[i];
+            let Some(seen) = e.last_seen else { continue };
+            if e.silence.is_none() {
+                // Silent past its timeout, with a HEARTBEAT heard since.
+                if now_us - seen <= stale || hb <= seen {
+                    continue;
+                }
+                self.watchdog.episodes += 1;
+                tracing::warn!(
+                    msg_id = e.req.msg_id,
+                    silent_s = (now_us - seen) as f64 * 1e-6,
+                    "stream stopped while the autopilot's HEARTBEAT is heard: re-requesting it (with back-off)"
+                );
+                e.silence = Some(Silence {
+                    since_us: now_us,
+                    sends: 0,
+                    next_us: now_us,
+                    delay_us: self.cfg.retry_us.max(1),
+                });
+            }
+            if due.is_none() && e.silence.is_some_and(|s| now_us >= s.next_us) {
+                due = Some(i);
+            }
+        }
+        let i = due?;
+        let max = self.cfg.rerequest_max_us.max(1);
         let e = &mut self.entries[i];
-        e.state = StreamState::AwaitingAck;
-        Some(Self::send(e, now_us))
+        let s = e.silence.as_mut()?;
+        s.sends += 1;
+        s.next_us = now_us + s.delay_us;
+        s.delay_us = (s.delay_us.saturating_mul(2)).min(max);
+        self.watchdog.rerequests += 1;
+        tracing::debug!(
+            msg_id = e.req.msg_id,
+            sends = s.sends,
+            "SET_MESSAGE_INTERVAL re-request"
+        );
+        Some(IntervalCommand {
+            msg_id: e.req.msg_id,
+            interval_us: e.req.interval_us(),
+            confirmation: 0,
+        })
     }
 
     fn send(e: &mut Entry, now_us: i64) -> IntervalCommand {
@@ -495,5 +645,84 @@ mod tests {
             r.on_message(msg_id::SCALED_IMU, t);
         }
         assert_eq!(r.state(26), Some(StreamState::AwaitingAck));
+    }
+
+    /// Feeds `r` from `from` to `to` [µs] in 5 ms steps: ATTITUDE at 50 Hz while `att`,
+    /// HEARTBEAT at 1 Hz while `hb`, polling every 100 ms; returns the commands sent.
+    fn fly(
+        r: &mut StreamRequester,
+        from: i64,
+        to: i64,
+        att: bool,
+        hb: bool,
+    ) -> Vec<(i64, IntervalCommand)> {
+        let mut out = Vec::new();
+        let mut t = from;
+        while t < to {
+            if att && t % 20_000 == 0 {
+                r.on_message(msg_id::ATTITUDE, t);
+            }
+            if hb && t % 1_000_000 == 0 {
+                r.on_message(msg_id::HEARTBEAT, t);
+            }
+            if t % 100_000 == 0 {
+                if let Some(c) = r.poll(t) {
+                    out.push((t, c));
+                }
+            }
+            t += 5_000;
+        }
+        out
+    }
+
+    #[test]
+    fn watchdog_rerequests_a_stream_that_stopped_with_back_off() {
+        let mut r = two();
+        assert_eq!(r.poll(0).unwrap().msg_id, 30);
+        r.on_ack(MAV_CMD_SET_MESSAGE_INTERVAL, 0, 1_000);
+        assert_eq!(r.poll(1_000).unwrap().msg_id, 26);
+        r.on_ack(MAV_CMD_SET_MESSAGE_INTERVAL, 0, 2_000);
+        assert!(r.is_settled());
+        // ATTITUDE flows; SCALED_IMU was accepted but never comes (never seen: the
+        // watchdog leaves it alone).
+        assert!(fly(&mut r, 5_000, 2_000_000, true, true).is_empty());
+        // ATTITUDE stops at 2 s (last seen at 1.98 s) while the HEARTBEAT goes on.
+        let sent = fly(&mut r, 2_000_000, 40_000_000, false, true);
+        let times: Vec<i64> = sent.iter().map(|(t, _)| *t).collect();
+        assert!(sent.iter().all(|(_, c)| c.msg_id == 30 && c.confirmation == 0));
+        assert_eq!(sent[0].1.interval_us, 20_000.0);
+        // Timeout max(1 s, 10 × 20 ms) = 1 s, and a HEARTBEAT after the last message:
+        // the one at 3 s. Then 1.5, 3, 6, 12 s apart (back-off), the next at 25.5 s + 24 s
+        // would be after 40 s.
+        assert_eq!(
+            times,
+            vec![3_000_000, 4_500_000, 7_500_000, 13_500_000, 25_500_000]
+        );
+        assert!(r.is_silent(30) && !r.is_silent(26));
+        assert_eq!(
+            r.watchdog_stats(),
+            WatchdogStats {
+                episodes: 1,
+                recovered: 0,
+                rerequests: 5
+            }
+        );
+        // Back: the episode ends, nothing more is sent.
+        assert!(fly(&mut r, 40_000_000, 45_000_000, true, true).is_empty());
+        assert!(!r.is_silent(30));
+        assert_eq!(r.watchdog_stats().recovered, 1);
+        // Stream and HEARTBEAT both silent (link down, autopilot rebooting): nothing.
+        assert!(fly(&mut r, 45_000_000, 60_000_000, false, false).is_empty());
+        // HEARTBEAT back, stream not: a new episode, re-requested at once.
+        let sent = fly(&mut r, 60_000_000, 62_000_000, false, true);
+        assert_eq!(sent.len(), 2, "{sent:?}");
+        assert_eq!(sent[0].0, 60_000_000);
+        assert_eq!(r.watchdog_stats().episodes, 2);
+        // A restart (reboot seen by the time alignment) ends the episode: the regular
+        // requests take over.
+        r.restart();
+        assert!(!r.is_silent(30));
+        assert_eq!(r.poll(62_000_000).unwrap().confirmation, 0);
+        assert_eq!(r.state(30), Some(StreamState::AwaitingAck));
     }
 }

@@ -549,6 +549,11 @@ impl LinkTask {
             return Ok(());
         };
         let cmd = req.poll(now);
+        let w = req.watchdog_stats();
+        let c = &self.counters;
+        c.stream_stops.store(w.episodes, std::sync::atomic::Ordering::Relaxed);
+        c.stream_rerequests
+            .store(w.rerequests, std::sync::atomic::Ordering::Relaxed);
         let streams = req.states();
         self.update_status(|s| s.streams = streams);
         if let Some(cmd) = cmd {

@@ -279,6 +279,111 @@ pub fn write_tlog(run: &ReplayRun, cfg: &Config, path: &Path) -> Result<(), Repl
     Ok(())
 }
 
+/// Latency from a whisker sample to the first estimate published that uses it, from a
+/// recording of a live run: for every whisker sampling cycle (WHISKER_RAW readings sharing
+/// a `time_usec`), the record time of the first of the daemon's own AIRFLOW_ESTIMATE
+/// whose `time_usec` is at or after the sample time, minus the sample time.
+///
+/// Sample times: our own readings (whisker source `i2c`) carry the daemon's clock
+/// already; a bridge's readings carry the bridge's clock and are mapped to the record
+/// timeline by a [`ClockAligner`] per source, as the link's decoder maps them.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Latency {
+    /// Whisker cycles with a later estimate.
+    pub n: usize,
+    /// Percentiles (nearest rank) and extremes [µs].
+    pub p50_us: u64,
+    /// 99th percentile [µs].
+    pub p99_us: u64,
+    /// Smallest [µs].
+    pub min_us: u64,
+    /// Largest [µs].
+    pub max_us: u64,
+}
+
+impl Latency {
+    /// Percentile `p` in [0, 100] of sorted `v` by nearest rank.
+    fn rank(v: &[u64], p: f64) -> u64 {
+        let k = ((p / 100.0) * v.len() as f64).ceil() as usize;
+        v[k.clamp(1, v.len()) - 1]
+    }
+}
+
+/// The whisker → estimate latency of a live recording (see [`Latency`]); `None` when it
+/// holds no whisker readings or no AIRFLOW_ESTIMATE of component `own_component`.
+pub fn whisker_latency(records: &[Record], own_component: u8) -> Option<Latency> {
+    let mut aligners: std::collections::HashMap<(u32, u8), ClockAligner> = Default::default();
+    let mut samples: Vec<u64> = Vec::new();
+    let mut last_cycle: Option<((u32, u8), u64)> = None;
+    // (time_usec, record time) of every estimate we published.
+    let mut estimates: Vec<(u64, u64)> = Vec::new();
+    for r in records {
+        let src = (r.header.system_id, r.header.component_id);
+        match &r.message {
+            MavMessage::WHISKER_RAW(m) => {
+                let t = if src.1 == own_component {
+                    m.time_usec
+                } else {
+                    let rx = i64::try_from(r.timestamp_us).unwrap_or(i64::MAX);
+                    let a = aligners.entry(src).or_default();
+                    a.align(m.time_usec, rx).local_us.max(0) as u64
+                };
+                // One sample per cycle: the sensors of a cycle share the time.
+                if last_cycle != Some((src, m.time_usec)) {
+                    samples.push(t);
+                    last_cycle = Some((src, m.time_usec));
+                }
+            }
+            MavMessage::AIRFLOW_ESTIMATE(m) if src.1 == own_component => {
+                estimates.push((m.time_usec, r.timestamp_us));
+            }
+            _ => {}
+        }
+    }
+    if samples.is_empty() || estimates.is_empty() {
+        return None;
+    }
+    // The first publication covering time s: the earliest record time among estimates
+    // with time_usec >= s (a suffix minimum over estimates sorted by time_usec).
+    estimates.sort_unstable();
+    let mut first_pub = vec![u64::MAX; estimates.len()];
+    let mut m = u64::MAX;
+    for i in (0..estimates.len()).rev() {
+        m = m.min(estimates[i].1);
+        first_pub[i] = m;
+    }
+    let mut lat: Vec<u64> = samples
+        .iter()
+        .filter_map(|&s| {
+            let i = estimates.partition_point(|e| e.0 < s);
+            (i < estimates.len()).then(|| first_pub[i].saturating_sub(s))
+        })
+        .collect();
+    if lat.is_empty() {
+        return None;
+    }
+    lat.sort_unstable();
+    Some(Latency {
+        n: lat.len(),
+        p50_us: Latency::rank(&lat, 50.0),
+        p99_us: Latency::rank(&lat, 99.0),
+        min_us: lat[0],
+        max_us: lat[lat.len() - 1],
+    })
+}
+
+/// One line about a [`Latency`].
+pub fn format_latency(l: &Latency) -> String {
+    format!(
+        "whisker sample -> published estimate latency over {} cycles: p50 {:.1} ms, p99 {:.1} ms (min {:.1}, max {:.1})\n",
+        l.n,
+        l.p50_us as f64 * 1e-3,
+        l.p99_us as f64 * 1e-3,
+        l.min_us as f64 * 1e-3,
+        l.max_us as f64 * 1e-3
+    )
+}
+
 /// Formats an RMSE table.
 pub fn format_rmse(table: &[[f64; 3]; 4], n: usize) -> String {
     let mut s = format!("RMSE over {n} estimates      x/n      y/e      z/d\n");
@@ -340,6 +445,9 @@ pub fn command(
         out.display(),
         csv.display()
     );
+    if let Some(l) = whisker_latency(&records, cfg.daemon.component_id) {
+        s.push_str(&format_latency(&l));
+    }
     if let Some((t, n)) = rmse(&run, 0, u64::MAX) {
         s.push_str(&format_rmse(&t, n));
         if let (Some(w), Some(first)) = (opts.window_s, run.truth.first()) {

@@ -6,6 +6,9 @@
 //! set (as `.ci/run` does): then a missing pymavlink is a failure, never a silent skip.
 //! `WHISKERD_PYTHON` selects the interpreter (default `python3`).
 
+// Each including test uses its part.
+#![allow(dead_code)]
+
 use std::ffi::OsStr;
 use std::path::Path;
 use std::process::Command;
@@ -58,14 +61,27 @@ pub fn available() -> bool {
 /// Runs pytest on `file` (relative to the workspace root `root`) with `env`, and asserts
 /// that it passed `n_tests` tests and skipped none.
 pub fn run(root: &Path, file: &str, env: &[(&str, &OsStr)], n_tests: usize) {
+    finish(spawn(root, file, env), file, n_tests);
+}
+
+/// Starts pytest on `file` in the background (output captured); see [`finish`].
+pub fn spawn(root: &Path, file: &str, env: &[(&str, &OsStr)]) -> std::process::Child {
     let mut cmd = Command::new(python());
     cmd.args(["-m", "pytest", "-q", "-p", "no:cacheprovider", file])
         .current_dir(root)
-        .env("PYTHONDONTWRITEBYTECODE", "1");
+        .env("PYTHONDONTWRITEBYTECODE", "1")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
     for (k, v) in env {
         cmd.env(k, v);
     }
-    let out = cmd.output().expect("running pytest");
+    cmd.spawn().expect("running pytest")
+}
+
+/// Waits for a pytest started by [`spawn`] and asserts that it passed `n_tests` tests and
+/// skipped none.
+pub fn finish(child: std::process::Child, file: &str, n_tests: usize) {
+    let out = child.wait_with_output().expect("waiting for pytest");
     let report = format!(
         "{}{}",
         String::from_utf8_lossy(&out.stdout),

@@ -229,6 +229,15 @@ impl AutopilotCore {
         &self.muted
     }
 
+    /// Every stream back to the profile's default interval at `t`, with no reboot: the
+    /// clock, the HEARTBEAT and everything else go on (PX4 restarting a MAVLink instance,
+    /// another client resetting the streams). A daemon that requested intervals only
+    /// notices from the streams themselves.
+    pub fn forget_intervals(&mut self, t: f64) {
+        self.streams.reset(t);
+        tracing::info!(t, "mock autopilot forgot the requested stream intervals");
+    }
+
     /// Starts a reboot at `t`: silent for `reboot_downtime_s`, then the clock restarts.
     pub fn reboot(&mut self, t: f64) {
         let up = t + self.opts.reboot_downtime_s;

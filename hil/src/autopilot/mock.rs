@@ -181,6 +181,7 @@ pub fn statustexts(received: &[Received]) -> Vec<ReceivedText> {
 enum Control {
     Mute(u32),
     Unmute(u32),
+    ForgetIntervals,
     LinkDown(bool),
     Touch(TouchSpec),
     TouchNow {
@@ -307,6 +308,7 @@ impl Runner {
                     self.bridge_muted = false;
                 }
             }
+            Control::ForgetIntervals => self.core.forget_intervals(t),
             Control::LinkDown(down) => {
                 self.link_down = down;
                 self.shared.link_down.store(down, Ordering::Relaxed);
@@ -591,6 +593,13 @@ impl MockAutopilot {
     /// interval it has now. Returns the simulation time it resumes at.
     pub fn resume_stream(&self, id: u32) -> Result<f64, MockError> {
         self.control(Control::Unmute(id))
+    }
+
+    /// Every stream back to the profile's default interval without a reboot (see
+    /// [`AutopilotCore::forget_intervals`]): with ArduPilot's `SRx = 0` everything the
+    /// daemon requested stops while the HEARTBEAT goes on. Returns the simulation time.
+    pub fn forget_intervals(&self) -> Result<f64, MockError> {
+        self.control(Control::ForgetIntervals)
     }
 
     /// The streams stopped by [`MockAutopilot::stop_stream`].
