@@ -42,6 +42,10 @@ struct Outcome {
     received: Vec<Received>,
     replayed: ReplayRun,
     mock_system_id: u8,
+    latency: Option<replay::Latency>,
+    /// Reorder window and output period of the configuration [µs].
+    window_us: u64,
+    period_us: u64,
 }
 
 fn fly(profile: ProfileKind, source: WhiskerSource, tag: &str) -> Outcome {
@@ -79,6 +83,7 @@ fn fly(profile: ProfileKind, source: WhiskerSource, tag: &str) -> Outcome {
     }
     let records = replay::read_files(&summary.recording).unwrap();
     let replayed = replay::run_records(&cfg, &[[0.0; 2]; 4], &records).unwrap();
+    let latency = replay::whisker_latency(&records, cfg.daemon.component_id);
     let _ = std::fs::remove_dir_all(&dir);
     Outcome {
         reports,
@@ -86,6 +91,9 @@ fn fly(profile: ProfileKind, source: WhiskerSource, tag: &str) -> Outcome {
         received,
         replayed,
         mock_system_id,
+        latency,
+        window_us: (cfg.daemon.reorder_window_ms * 1e3) as u64,
+        period_us: (1e6 / cfg.daemon.output_rate_hz) as u64,
     }
 }
 
@@ -262,6 +270,18 @@ fn check(o: &Outcome) {
         .take(10)
         .all(|r| r.health & health::CONTACT != 0);
     assert!(contact, "CONTACT bit not set at the end");
+
+    // Whisker sample -> published estimate latency (from the recording), bounded by the
+    // configuration: the first estimate at or after a sample is at most one output
+    // period later, and goes out once the reorder window has passed its time (plus the
+    // next input's arrival and the send).
+    let l = o.latency.expect("no whisker latency from the recording");
+    eprint!("{}", replay::format_latency(&l));
+    let (w, p) = (o.window_us, o.period_us);
+    assert!(l.n as f64 > 45.0 * (FLIGHT_S - 6.0), "{l:?}");
+    assert!(l.min_us + 5_000 >= w, "{l:?}");
+    assert!(l.p50_us >= w && l.p50_us <= w + p, "{l:?}");
+    assert!(l.p99_us <= w + p + 30_000, "{l:?}");
 
     // Replay reproduces every AIRFLOW_ESTIMATE the daemon published, exactly.
     let recorded = &o.replayed.recorded_estimates;
@@ -479,13 +499,19 @@ fn watchdog_rerequests_streams_the_autopilot_forgot() {
         let again = requests(id, forgot_t, muted_t);
         assert_eq!(again.len(), 1, "stream {id}: {again:?}");
         let dt = again[0] - forgot_t;
-        assert!((0.95..2.0).contains(&dt), "stream {id} re-requested after {dt} s");
+        assert!(
+            (0.95..2.0).contains(&dt),
+            "stream {id} re-requested after {dt} s"
+        );
     }
     // Muted (acknowledged but silent): re-requested with back-off.
     let imu = requests(msg_id::SCALED_IMU, muted_t, f64::MAX);
     assert_eq!(imu.len(), 3, "{imu:?}");
     let (g1, g2) = (imu[1] - imu[0], imu[2] - imu[1]);
-    assert!((1.3..1.8).contains(&g1) && (2.8..3.3).contains(&g2), "{imu:?}");
+    assert!(
+        (1.3..1.8).contains(&g1) && (2.8..3.3).contains(&g2),
+        "{imu:?}"
+    );
     for id in [msg_id::ATTITUDE, msg_id::SERVO_OUTPUT_RAW] {
         assert!(requests(id, muted_t, f64::MAX).is_empty(), "stream {id}");
     }
@@ -498,7 +524,10 @@ fn watchdog_rerequests_streams_the_autopilot_forgot() {
         .filter(|r| r.t_us + 500_000 < muted_us && r.t_us + 1_500_000 > muted_us)
         .collect::<Vec<_>>();
     assert!(ok_before_mute.len() >= 8);
-    assert!(ok_before_mute.iter().all(|r| r.is_ok()), "not OK before the mute");
+    assert!(
+        ok_before_mute.iter().all(|r| r.is_ok()),
+        "not OK before the mute"
+    );
     let late: Vec<_> = reports
         .iter()
         .filter(|r| r.t_us > muted_us + 2_000_000)

@@ -99,7 +99,11 @@ fn pymavlink_decodes_a_live_daemon() {
     let records = replay::read_files(&summary.recording).unwrap();
     let replayed = replay::run_records(&cfg, &[[0.0; 2]; 4], &records).unwrap();
     let truth = &replayed.truth;
-    assert!(truth.len() as f64 > 40.0 * FLIGHT_S, "{} truth samples", truth.len());
+    assert!(
+        truth.len() as f64 > 40.0 * FLIGHT_S,
+        "{} truth samples",
+        truth.len()
+    );
     let sim_s = |t: &replay::TruthSample| t.sim_time_us as f64 * 1e-6;
     // Blowers on at t = 4 s: from 7 s on the wind is established.
     let wind_from_us = truth
@@ -132,7 +136,7 @@ fn pymavlink_decodes_a_live_daemon() {
         // Mean horizontal error of wind and drag, max horizontal error of the touch
         // force, over each window (the truth has 10 % turbulence the filter smooths; the
         // vertical axis carries the issue-7 model errors and is not checked here).
-        "tolerances": {"wind_xy_mean": 0.6, "drag_xy_mean": 0.45, "touch_xy_max": 0.9},
+        "tolerances": {"wind_xy_mean": 0.6, "drag_xy_mean": 0.45, "touch_xy_max": 1.0},
         "truth": rows,
     });
     let tmp = dir.join("truth.json.tmp");

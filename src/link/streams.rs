@@ -472,7 +472,9 @@ impl StreamRequester {
     /// The stopped-stream timeout of an entry [µs].
     fn stale_us(&self, e: &Entry) -> i64 {
         let periods = self.cfg.stale_periods * 1e6 / e.req.rate_hz.max(1e-3);
-        self.cfg.stale_min_us.max(periods.min(i64::MAX as f64) as i64)
+        self.cfg
+            .stale_min_us
+            .max(periods.min(i64::MAX as f64) as i64)
     }
 
     /// The watchdog: starts silent episodes and sends their due re-requests (one per
@@ -689,7 +691,9 @@ mod tests {
         // ATTITUDE stops at 2 s (last seen at 1.98 s) while the HEARTBEAT goes on.
         let sent = fly(&mut r, 2_000_000, 40_000_000, false, true);
         let times: Vec<i64> = sent.iter().map(|(t, _)| *t).collect();
-        assert!(sent.iter().all(|(_, c)| c.msg_id == 30 && c.confirmation == 0));
+        assert!(sent
+            .iter()
+            .all(|(_, c)| c.msg_id == 30 && c.confirmation == 0));
         assert_eq!(sent[0].1.interval_us, 20_000.0);
         // Timeout max(1 s, 10 × 20 ms) = 1 s, and a HEARTBEAT after the last message:
         // the one at 3 s. Then 1.5, 3, 6, 12 s apart (back-off), the next at 25.5 s + 24 s

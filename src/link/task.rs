@@ -551,7 +551,8 @@ impl LinkTask {
         let cmd = req.poll(now);
         let w = req.watchdog_stats();
         let c = &self.counters;
-        c.stream_stops.store(w.episodes, std::sync::atomic::Ordering::Relaxed);
+        c.stream_stops
+            .store(w.episodes, std::sync::atomic::Ordering::Relaxed);
         c.stream_rerequests
             .store(w.rerequests, std::sync::atomic::Ordering::Relaxed);
         let streams = req.states();

@@ -282,7 +282,8 @@ pub fn write_tlog(run: &ReplayRun, cfg: &Config, path: &Path) -> Result<(), Repl
 /// Latency from a whisker sample to the first estimate published that uses it, from a
 /// recording of a live run: for every whisker sampling cycle (WHISKER_RAW readings sharing
 /// a `time_usec`), the record time of the first of the daemon's own AIRFLOW_ESTIMATE
-/// whose `time_usec` is at or after the sample time, minus the sample time.
+/// whose `time_usec` is at or after the sample time, minus the sample time. Cycles
+/// sampled before the first estimate's time (start-up) are left out.
 ///
 /// Sample times: our own readings (whisker source `i2c`) carry the daemon's clock
 /// already; a bridge's readings carry the bridge's clock and are mapped to the record
@@ -352,8 +353,12 @@ pub fn whisker_latency(records: &[Record], own_component: u8) -> Option<Latency>
         m = m.min(estimates[i].1);
         first_pub[i] = m;
     }
+    // Samples from before the first estimate (start-up: autopilot not detected yet,
+    // filter initializing) wait for the start, not for the pipeline: left out.
+    let first_t = estimates[0].0;
     let mut lat: Vec<u64> = samples
         .iter()
+        .filter(|&&s| s >= first_t)
         .filter_map(|&s| {
             let i = estimates.partition_point(|e| e.0 < s);
             (i < estimates.len()).then(|| first_pub[i].saturating_sub(s))
@@ -470,4 +475,78 @@ pub fn command(
         s.push_str("no truth (WHISKER_SIM_TRUTH) in the recording: no RMSE\n");
     }
     Ok(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use mavlink_core::MavlinkVersion;
+
+    fn rec(ts: u64, comp: u8, message: MavMessage) -> Record {
+        Record {
+            timestamp_us: ts,
+            version: MavlinkVersion::V2,
+            header: MavHeader {
+                system_id: 1,
+                component_id: comp,
+                sequence: 0,
+            },
+            message,
+            frame: Vec::new(),
+        }
+    }
+
+    #[test]
+    fn whisker_latency_pairs_each_cycle_with_the_first_estimate_covering_it() {
+        let t0 = 1_000_000_000u64;
+        let mut v = Vec::new();
+        // Estimates every 100 ms from t0 + 100 ms, published 25 ms after their time.
+        let est: Vec<u64> = (1..=10).map(|m| t0 + m * 100_000).collect();
+        // Whisker cycles every 20 ms from t0 + 3 ms, four sensors each (one cycle each).
+        let cycles: Vec<u64> = (0..50).map(|k| t0 + 3_000 + k * 20_000).collect();
+        let mut events: Vec<(u64, u8, MavMessage)> = Vec::new();
+        for &s in &cycles {
+            for id in 0..4 {
+                let m = d::WHISKER_RAW_DATA {
+                    time_usec: s,
+                    sensor_id: id,
+                    ..Default::default()
+                };
+                events.push((s + 500, 191, MavMessage::WHISKER_RAW(m)));
+            }
+        }
+        for &t in &est {
+            let m = d::AIRFLOW_ESTIMATE_DATA {
+                time_usec: t,
+                ..Default::default()
+            };
+            events.push((t + 25_000, 191, MavMessage::AIRFLOW_ESTIMATE(m.clone())));
+            // Another component's estimate is not ours.
+            events.push((t + 1, 42, MavMessage::AIRFLOW_ESTIMATE(m)));
+        }
+        events.sort_by_key(|e| e.0);
+        for (ts, comp, m) in events {
+            v.push(rec(ts, comp, m));
+        }
+        let l = whisker_latency(&v, 191).unwrap();
+        // By hand: cycles from the first estimate's time (t0 + 100 ms) to the last one's.
+        let mut expect: Vec<u64> = cycles
+            .iter()
+            .filter(|&&s| s >= est[0] && s <= est[9])
+            .map(|&s| {
+                let t = est.iter().find(|&&t| t >= s).unwrap();
+                t + 25_000 - s
+            })
+            .collect();
+        expect.sort_unstable();
+        assert_eq!(l.n, expect.len());
+        assert_eq!(l.n, 45);
+        assert_eq!(l.min_us, 25_000 + 17_000);
+        assert_eq!(l.max_us, 25_000 + 97_000);
+        assert_eq!(l.p50_us, expect[22]);
+        assert_eq!(l.p99_us, expect[44]);
+        // Nothing to pair: no result.
+        assert_eq!(whisker_latency(&v[..3], 191), None);
+        assert_eq!(whisker_latency(&v, 7), None);
+    }
 }
