@@ -13,7 +13,7 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 mod daemon;
-pub use daemon::{DaemonConfig, WhiskerSource};
+pub use daemon::{AirflowChoice, DaemonConfig, WhiskerSource};
 
 /// A configuration error: which file, which key, what is wrong.
 #[derive(Debug, thiserror::Error)]
@@ -313,10 +313,11 @@ impl Config {
     /// Parses and validates TOML text; `file` is only used in error messages.
     pub fn from_toml_str(text: &str, file: impl AsRef<Path>) -> Result<Self, ConfigError> {
         let file = file.as_ref();
-        let cfg: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
+        let mut cfg: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
             file: file.to_path_buf(),
             message: e.to_string(),
         })?;
+        cfg.daemon.resolve_paths(file);
         cfg.validate(file)?;
         Ok(cfg)
     }

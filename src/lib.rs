@@ -17,3 +17,4 @@ pub mod record;
 pub mod replay;
 pub mod sensor;
 pub mod sysid;
+pub mod train;

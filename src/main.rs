@@ -29,8 +29,10 @@ fn main() -> anyhow::Result<()> {
         Some("export") => export_cmd(&args[2..]),
         Some("run") => run_cmd(&args[2..]),
         Some("replay") => replay_cmd(&args[2..]),
+        Some("train") => train_cmd(&args[2..]),
         _ => anyhow::bail!(
-            "usage: whiskerd run --config FILE | replay FILE.tlog... [--config FILE] [--out FILE] [--csv FILE] [--window S]\n       \
+            "usage: whiskerd run --config FILE | replay FILE.tlog... [--config FILE] [--out FILE] [--csv FILE] [--window S] [--compare-lstm MODEL]\n       \
+             | train FILE.tlog... --out MODEL.safetensors [--val FILE.tlog...] [--config FILE] [--epochs N] [--lr X] [--seq N] [--batch N] [--seed S]\n       \
              | export FILE.tlog --csv DIR | check-config FILE | sensors --config FILE | calibrate --config FILE [--out FILE]"
         ),
     }
@@ -128,6 +130,7 @@ fn replay_cmd(args: &[String]) -> anyhow::Result<()> {
     let mut files = Vec::new();
     let mut config = std::path::PathBuf::from(DEFAULT_CONFIG);
     let mut opts = whiskerd::replay::ReplayOptions::default();
+    let mut compare = None;
     let mut it = args.iter();
     while let Some(a) = it.next() {
         let mut value = || {
@@ -139,6 +142,7 @@ fn replay_cmd(args: &[String]) -> anyhow::Result<()> {
             "--config" => config = value()?,
             "--out" => opts.out = Some(value()?),
             "--csv" => opts.csv = Some(value()?),
+            "--compare-lstm" => compare = Some(value()?),
             "--window" => {
                 let v = value()?;
                 let s: f64 = v
@@ -158,10 +162,62 @@ fn replay_cmd(args: &[String]) -> anyhow::Result<()> {
     anyhow::ensure!(!files.is_empty(), "usage: whiskerd replay FILE.tlog... [--config FILE] [--out FILE] [--csv FILE] [--window S]");
     let cfg = whiskerd::config::Config::load(&config)?;
     let offsets = whiskerd::sensor::cli::load_offsets(&cfg, &config)?;
+    if let Some(model) = compare {
+        // Table I: the model-based filter, the LSTM-fed filter and the network alone.
+        let records = whiskerd::replay::read_files(&files)?;
+        let t = whiskerd::replay::table1(&cfg, &offsets, &records, &model)?;
+        let name: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
+        print!("{}", whiskerd::replay::format_table1(&t, &name.join(" ")));
+        return Ok(());
+    }
     print!(
         "{}",
         whiskerd::replay::command(&cfg, &offsets, &files, &opts)?
     );
+    Ok(())
+}
+
+/// `whiskerd train FILE.tlog... --out MODEL [--val FILE.tlog...] [--config FILE] [--epochs N]
+/// [--lr X] [--seq N] [--batch N] [--seed S]`: files after `--val` are validation flights.
+fn train_cmd(args: &[String]) -> anyhow::Result<()> {
+    const USAGE: &str = "usage: whiskerd train FILE.tlog... --out MODEL.safetensors [--val FILE.tlog...] [--config FILE] [--epochs N] [--lr X] [--seq N] [--batch N] [--seed S]";
+    init_logging();
+    let mut c = whiskerd::train::TrainCommand::default();
+    let mut config = std::path::PathBuf::from(DEFAULT_CONFIG);
+    let mut out = None;
+    let mut to_val = false;
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        let mut value = || {
+            it.next()
+                .with_context(|| format!("{a} needs a value\n{USAGE}"))
+        };
+        fn num<T: std::str::FromStr>(flag: &str, v: &str) -> anyhow::Result<T> {
+            v.parse()
+                .ok()
+                .with_context(|| format!("{flag} {v}: not a valid number"))
+        }
+        match a.as_str() {
+            "--out" => out = Some(std::path::PathBuf::from(value()?)),
+            "--config" => config = value()?.into(),
+            "--epochs" => c.opts.epochs = num(a, value()?)?,
+            "--lr" => c.opts.lr = num(a, value()?)?,
+            "--seq" => c.opts.seq_len = num(a, value()?)?,
+            "--batch" => c.opts.batch_size = num(a, value()?)?,
+            "--seed" => c.opts.seed = num(a, value()?)?,
+            "--val" => to_val = true,
+            f if f.starts_with("--") => anyhow::bail!("train: unknown option {f}\n{USAGE}"),
+            f if to_val => c.val.push(f.into()),
+            f => c.files.push(f.into()),
+        }
+    }
+    c.out = out.context(USAGE)?;
+    c.progress_line = std::io::IsTerminal::is_terminal(&std::io::stderr());
+    anyhow::ensure!(!c.files.is_empty(), USAGE);
+    let cfg = whiskerd::config::Config::load(&config)?;
+    let offsets = whiskerd::sensor::cli::load_offsets(&cfg, &config)?;
+    let summary = whiskerd::train::command(&cfg, &offsets, &c, &mut std::io::stderr())?;
+    print!("{summary}");
     Ok(())
 }
 

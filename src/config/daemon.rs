@@ -21,6 +21,19 @@ pub enum WhiskerSource {
     None,
 }
 
+/// Which relative-airflow measurement the filter fuses (`[daemon] airflow`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Serialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum AirflowChoice {
+    /// The whisker measurement model (`eq:whisker_measurement`), the paper's model-based
+    /// approach.
+    #[default]
+    WhiskerModel,
+    /// The LSTM's v_air_b (`sec:learning_based`) through `eq:rel_airflow_in_body`, with a
+    /// fallback to the whisker model while its inputs are incomplete.
+    Lstm,
+}
+
 /// The `[daemon]` section.
 #[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -78,6 +91,11 @@ pub struct DaemonConfig {
     /// Degraded mode / baseline: assume no interaction force, so the wind comes from the
     /// drag model alone (whiskers are not fused). Default false.
     pub assume_no_touch: bool,
+    /// Airflow measurement: `"whisker_model"` (default) or `"lstm"`.
+    pub airflow: AirflowChoice,
+    /// The LSTM model file (`whiskerd train` output, `.safetensors`), relative to the
+    /// configuration file; required by `airflow = "lstm"` and checked to load.
+    pub lstm_model: Option<PathBuf>,
     /// Directory for `.tlog` recordings; default: no recording.
     pub record_dir: Option<PathBuf>,
     /// Rotate the recording at this size [MB]. Default 256.
@@ -110,6 +128,8 @@ impl Default for DaemonConfig {
             contact_hold_s: 0.3,
             contact_release_fraction: 0.5,
             assume_no_touch: false,
+            airflow: AirflowChoice::WhiskerModel,
+            lstm_model: None,
             record_dir: None,
             record_max_mb: 256.0,
         }
@@ -175,7 +195,28 @@ impl DaemonConfig {
         if self.system_id == Some(0) {
             return v.fail("daemon.system_id", "must be 1..=255");
         }
+        if self.airflow == AirflowChoice::Lstm {
+            let Some(path) = &self.lstm_model else {
+                return v.fail(
+                    "daemon.lstm_model",
+                    "airflow = \"lstm\" needs the model file (whiskerd train --out FILE)",
+                );
+            };
+            if let Err(e) = crate::lstm::LstmModel::load(path) {
+                return v.fail("daemon.lstm_model", &e.to_string());
+            }
+        }
         Ok(())
+    }
+
+    /// Makes a relative `lstm_model` relative to the configuration file's directory (done
+    /// once, when the file is parsed).
+    pub(super) fn resolve_paths(&mut self, config_file: &Path) {
+        if let Some(p) = self.lstm_model.as_mut() {
+            if p.is_relative() {
+                *p = config_file.parent().unwrap_or(Path::new(".")).join(&*p);
+            }
+        }
     }
 
     /// Reorder window [µs].

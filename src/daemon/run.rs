@@ -31,7 +31,7 @@ use crate::link::streams::StreamRates;
 use crate::link::{self, Endpoint, LinkConfig, LinkEvent, LinkHandle, LinkRole, SourceId};
 use crate::pipeline::frontend::{decoder_config, FramePipeline, FrontendCounters};
 use crate::pipeline::publish::Publisher;
-use crate::pipeline::{Output, Pipeline, PipelineCounters, PipelineError, Report};
+use crate::pipeline::{Output, PipelineCounters, PipelineError, Report};
 use crate::record::{RecordError, TlogWriter, WriterOptions};
 use crate::sensor::message::whisker_raw;
 use crate::sensor::sampler::{SamplerHandle, SystemTimebase, WhiskerEvent};
@@ -396,7 +396,7 @@ pub async fn run(
         return Err(DaemonError::NoSampler);
     }
     let clock = ctx.clock;
-    let pipeline = Pipeline::new(&cfg, &ctx.offsets)?;
+    let pipeline = crate::pipeline::pipeline_for(&cfg, &ctx.offsets)?;
     if dc.whisker_source == WhiskerSource::None {
         tracing::warn!("no whiskers: wind and interaction force are not separable");
     }

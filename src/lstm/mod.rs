@@ -36,6 +36,7 @@
 //! layer-0 input projection `W_ih0 x + b0` of each sample is computed once, when it
 //! arrives, and kept in the ring buffer.
 
+pub mod dataset;
 pub mod features;
 pub mod safetensors;
 
@@ -59,6 +60,11 @@ pub const OUTPUT_SIZE: usize = 3;
 pub const GATES: usize = 4 * HIDDEN_SIZE;
 /// Default training/inference window length [samples at 50 Hz].
 pub const DEFAULT_SEQ_LEN: usize = 5;
+/// Metadata key of the per-axis residual variance [m²/s²] of the validation set, FRD
+/// `"x,y,z"` (written by `whiskerd train`). The measurement σ is its square root when the
+/// file has no `noise.sigma_v_air_b` tensor (a file written by PyTorch may carry either).
+pub const RESIDUAL_VAR_KEY: &str = "val_residual_var_v_air_b";
+
 /// Largest supported window length (ring-buffer capacity).
 pub const MAX_SEQ_LEN: usize = 64;
 
@@ -291,6 +297,27 @@ fn put_vec(f: &mut TensorFile, name: &str, v: &[f32]) {
     );
 }
 
+/// σ per axis from the metadata's `"x,y,z"` residual variances (each finite and > 0).
+fn sigma_from_variance(v: &str) -> Result<SVector<f32, 3>, LstmError> {
+    let bad = |reason: &str| LstmError::Metadata {
+        key: RESIDUAL_VAR_KEY.into(),
+        value: v.to_owned(),
+        reason: reason.into(),
+    };
+    let parts: Vec<f32> = v
+        .split(',')
+        .map(|p| p.trim().parse::<f32>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| bad("expected three comma-separated numbers"))?;
+    if parts.len() != 3 {
+        return Err(bad("expected three comma-separated numbers"));
+    }
+    if parts.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
+        return Err(bad("variances must be finite and > 0"));
+    }
+    Ok(SVector::from_iterator(parts.iter().map(|x| x.sqrt())))
+}
+
 impl LstmModel {
     /// Reads a model file.
     pub fn load(path: impl AsRef<Path>) -> Result<Self, LstmError> {
@@ -354,7 +381,13 @@ impl LstmModel {
             output_mean: vec(f, "norm.output_mean")?,
             output_std: positive(f, "norm.output_std")?,
         };
-        let sigma: SVector<f32, 3> = positive(f, "noise.sigma_v_air_b")?;
+        let sigma: SVector<f32, 3> = match (
+            f.tensors.contains_key("noise.sigma_v_air_b"),
+            f.metadata.get(RESIDUAL_VAR_KEY),
+        ) {
+            (false, Some(v)) => sigma_from_variance(v)?,
+            _ => positive(f, "noise.sigma_v_air_b")?,
+        };
         Ok(LstmModel {
             weights,
             norm,

@@ -4,14 +4,16 @@
 //! IMU or motor outputs stale) the pipeline falls back to the whisker model for that cycle
 //! and the window restarts.
 
-use nalgebra::Vector3;
+use nalgebra::{SVector, Vector2, Vector3};
 
-use crate::config::Config;
+use crate::config::{AirflowChoice, Config, MagnetPolarity};
 use crate::estimator::{AirflowMeasurement, WhiskerAngles};
 use crate::lstm::features::{FeatureAssembler, FeatureError, N_ROTORS, N_WHISKERS};
-use crate::lstm::{LstmAirflow, LstmModel};
+use crate::lstm::{LstmAirflow, LstmModel, INPUT_SIZE};
+use crate::model::field_to_angles;
 
-use super::types::ImuSample;
+use super::types::{whisker_status, ImuSample, WhiskerReading};
+use super::{Pipeline, PipelineError};
 
 /// What the LSTM source produced for one whisker cycle.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -24,20 +26,41 @@ pub enum LstmStep {
     Incomplete,
 }
 
-/// LSTM window plus the latest IMU sample and throttles it needs.
+/// θ of one reading (`eq:from_b_to_theta` with the sensor's magnet polarity, minus its
+/// calibrated offset), `None` for a reading flagged not OK or unusable or with a field the
+/// angles are undefined for. The pipeline's whisker path and the LSTM dataset builder
+/// ([`crate::lstm::dataset`]) both use this.
+pub fn reading_theta(
+    r: &WhiskerReading,
+    polarity: MagnetPolarity,
+    offset: &Vector2<f64>,
+) -> Option<Vector2<f64>> {
+    if r.status & whisker_status::OK == 0 || r.status & whisker_status::UNUSABLE != 0 {
+        return None;
+    }
+    let b = Vector3::new(
+        f64::from(r.b_ut[0]),
+        f64::from(r.b_ut[1]),
+        f64::from(r.b_ut[2]),
+    );
+    field_to_angles(&b, polarity).ok().map(|th| th - offset)
+}
+
+/// The LSTM's inputs between whisker cycles: the latest IMU sample and throttles
+/// (sample-and-hold, i.e. resampled onto the whisker cycles) and the feature assembly.
+/// Shared by the live source ([`LstmSource`]) and the dataset builder
+/// ([`crate::lstm::dataset`]), so training and inference see the same features.
 #[derive(Debug, Clone)]
-pub struct LstmSource {
-    airflow: LstmAirflow,
+pub struct LstmInputs {
     features: FeatureAssembler,
     imu: Option<(u64, ImuSample)>,
     throttle: Option<(u64, [f64; N_ROTORS])>,
 }
 
-impl LstmSource {
+impl LstmInputs {
     /// For a config with 4 whiskers and 6 rotors.
-    pub fn new(cfg: &Config, model: LstmModel) -> Result<Self, FeatureError> {
-        Ok(LstmSource {
-            airflow: LstmAirflow::new(model),
+    pub fn new(cfg: &Config) -> Result<Self, FeatureError> {
+        Ok(LstmInputs {
             features: FeatureAssembler::from_config(cfg)?,
             imu: None,
             throttle: None,
@@ -58,8 +81,65 @@ impl LstmSource {
             .map(|u| (t_us, u));
     }
 
-    /// One whisker cycle at `t_us`: the LSTM measurement if every input is present and
-    /// younger than its timeout.
+    /// The feature vector of the whisker cycle at `t_us`, if every sensor has θ and the
+    /// IMU sample and throttles are younger than their timeouts.
+    pub fn features(
+        &self,
+        t_us: u64,
+        angles: &WhiskerAngles,
+        imu_timeout_us: u64,
+        motors_timeout_us: u64,
+    ) -> Option<SVector<f64, INPUT_SIZE>> {
+        let fresh = |at: u64, timeout: u64| t_us.saturating_sub(at) <= timeout;
+        let mut theta = [[0.0; 2]; N_WHISKERS];
+        for (k, th) in theta.iter_mut().enumerate() {
+            let v = angles.theta[k]?;
+            *th = [v[0], v[1]];
+        }
+        let (_, imu) = self.imu.filter(|(ti, _)| fresh(*ti, imu_timeout_us))?;
+        let (_, u) = self
+            .throttle
+            .filter(|(tm, _)| fresh(*tm, motors_timeout_us))?;
+        Some(
+            self.features
+                .assemble(&theta, &imu.gyro_b, &imu.accel_b, &u),
+        )
+    }
+}
+
+/// LSTM window plus its inputs.
+#[derive(Debug, Clone)]
+pub struct LstmSource {
+    airflow: LstmAirflow,
+    inputs: LstmInputs,
+}
+
+impl LstmSource {
+    /// For a config with 4 whiskers and 6 rotors.
+    pub fn new(cfg: &Config, model: LstmModel) -> Result<Self, FeatureError> {
+        Ok(LstmSource {
+            airflow: LstmAirflow::new(model),
+            inputs: LstmInputs::new(cfg)?,
+        })
+    }
+
+    /// The model.
+    pub fn model(&self) -> &LstmModel {
+        self.airflow.model()
+    }
+
+    /// Records an IMU sample.
+    pub fn on_imu(&mut self, t_us: u64, imu: &ImuSample) {
+        self.inputs.on_imu(t_us, imu);
+    }
+
+    /// Records motor outputs (PWM per channel); a bad set clears the throttles.
+    pub fn on_motors(&mut self, t_us: u64, ch_us: &[f64]) {
+        self.inputs.on_motors(t_us, ch_us);
+    }
+
+    /// One whisker cycle at `t_us`: the LSTM measurement (with the model's σ, from its
+    /// validation residuals) if every input is present and younger than its timeout.
     pub fn step(
         &mut self,
         t_us: u64,
@@ -67,34 +147,34 @@ impl LstmSource {
         imu_timeout_us: u64,
         motors_timeout_us: u64,
     ) -> LstmStep {
-        let fresh = |at: u64, timeout: u64| t_us.saturating_sub(at) <= timeout;
-        let mut theta = [[0.0; 2]; N_WHISKERS];
-        for (k, th) in theta.iter_mut().enumerate() {
-            match angles.theta[k] {
-                Some(v) => *th = [v[0], v[1]],
-                None => return self.incomplete(),
-            }
-        }
-        let Some((_, imu)) = self.imu.filter(|(ti, _)| fresh(*ti, imu_timeout_us)) else {
-            return self.incomplete();
-        };
-        let Some((_, u)) = self
-            .throttle
-            .filter(|(tm, _)| fresh(*tm, motors_timeout_us))
+        let Some(x) = self
+            .inputs
+            .features(t_us, angles, imu_timeout_us, motors_timeout_us)
         else {
-            return self.incomplete();
+            self.airflow.reset();
+            return LstmStep::Incomplete;
         };
-        let omega: Vector3<f64> = imu.gyro_b;
-        let x = self.features.assemble(&theta, &omega, &imu.accel_b, &u);
         match self.airflow.push(&x) {
             Ok(Some(m)) => LstmStep::Measurement(m),
             Ok(None) => LstmStep::Filling,
             Err(_) => LstmStep::Incomplete,
         }
     }
+}
 
-    fn incomplete(&mut self) -> LstmStep {
-        self.airflow.reset();
-        LstmStep::Incomplete
+/// The pipeline for a configuration, with the airflow source `[daemon] airflow` selects
+/// (`lstm`: the model `[daemon] lstm_model` is loaded and fused instead of the whisker
+/// model). The live daemon and the replay both build their pipeline here.
+pub fn pipeline_for(cfg: &Config, offsets: &[[f64; 2]]) -> Result<Pipeline, PipelineError> {
+    let mut p = Pipeline::new(cfg, offsets)?;
+    if cfg.daemon.airflow == AirflowChoice::Lstm {
+        let path = cfg
+            .daemon
+            .lstm_model
+            .as_ref()
+            .ok_or(PipelineError::NoLstmModel)?;
+        let model = LstmModel::load(path)?;
+        p.set_lstm(cfg, model)?;
     }
+    Ok(p)
 }

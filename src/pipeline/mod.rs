@@ -36,7 +36,7 @@ pub mod synthetic;
 pub mod types;
 
 pub use contact::ContactDetector;
-pub use lstm_source::{LstmSource, LstmStep};
+pub use lstm_source::{pipeline_for, LstmInputs, LstmSource, LstmStep};
 pub use reorder::{Refused, ReorderBuffer, MAX_FUTURE_US};
 pub use types::*;
 
@@ -44,8 +44,8 @@ use crate::config::{Config, MagnetPolarity, WhiskerSource};
 use crate::estimator::{
     ControlInput, EstimatorError, FilterStatus, WhiskerAngles, WindForceFilter, MAX_WHISKERS,
 };
-use crate::model::{field_to_angles, RotorModel};
-use nalgebra::{Vector2, Vector3};
+use crate::model::RotorModel;
+use nalgebra::Vector2;
 
 /// Prior σ [N] and process-noise density [N/√s] of f_touch in no-touch mode.
 pub const NO_TOUCH_SIGMA: f64 = 1e-3;
@@ -59,6 +59,12 @@ pub enum PipelineError {
     /// The LSTM source does not fit the vehicle.
     #[error(transparent)]
     Lstm(#[from] crate::lstm::features::FeatureError),
+    /// `airflow = "lstm"` without `lstm_model`.
+    #[error("daemon.airflow = \"lstm\" needs daemon.lstm_model")]
+    NoLstmModel,
+    /// The LSTM model file does not load.
+    #[error("LSTM model: {0}")]
+    LstmModel(#[from] crate::lstm::LstmError),
     /// Offsets given for a different number of whiskers.
     #[error("{got} whisker offsets given, {want} whiskers configured")]
     Offsets {
@@ -395,17 +401,7 @@ impl Pipeline {
 
     /// θ of a reading, `eq:from_b_to_theta` with the slot's polarity, minus its offset.
     fn theta(slot: &Slot, r: &WhiskerReading) -> Option<Vector2<f64>> {
-        if r.status & whisker_status::OK == 0 || r.status & whisker_status::UNUSABLE != 0 {
-            return None;
-        }
-        let b = Vector3::new(
-            f64::from(r.b_ut[0]),
-            f64::from(r.b_ut[1]),
-            f64::from(r.b_ut[2]),
-        );
-        field_to_angles(&b, slot.polarity)
-            .ok()
-            .map(|th| th - slot.offset)
+        lstm_source::reading_theta(r, slot.polarity, &slot.offset)
     }
 
     fn on_whiskers(&mut self, t: u64, w: &WhiskerCycle) {

@@ -12,7 +12,7 @@ use crate::dialect::{self as d, MavMessage};
 use crate::link::timesync::ClockAligner;
 use crate::pipeline::frontend::{FramePipeline, RecordedRole};
 use crate::pipeline::publish::{airflow_message, Publisher};
-use crate::pipeline::{Output, Pipeline, PipelineError, Report};
+use crate::pipeline::{pipeline_for, Output, PipelineError, Report};
 use crate::record::{Record, RecordError, TlogReader, TlogWriter, WriterOptions};
 use mavlink_core::MavHeader;
 use nalgebra::Vector3;
@@ -28,6 +28,9 @@ pub enum ReplayError {
     /// The pipeline could not be built.
     #[error(transparent)]
     Pipeline(#[from] PipelineError),
+    /// Building the LSTM's inputs from the recording (Table I).
+    #[error(transparent)]
+    Dataset(Box<crate::lstm::dataset::DatasetError>),
     /// Writing the CSV.
     #[error("{path}: {source}")]
     Io {
@@ -53,6 +56,54 @@ pub struct TruthSample {
     pub f_drag_w: Vector3<f64>,
     /// Interaction force NED [N].
     pub f_touch_w: Vector3<f64>,
+}
+
+/// Collects WHISKER_SIM_TRUTH records onto the pipeline timeline (the simulator's clock
+/// aligned to the recorded arrival stamps, as the link aligns the autopilot's clock).
+#[derive(Debug, Default)]
+pub struct TruthCollector {
+    clock: ClockAligner,
+    samples: Vec<TruthSample>,
+}
+
+impl TruthCollector {
+    /// Takes the record if it is a truth message.
+    pub fn push(&mut self, r: &Record) {
+        if let MavMessage::WHISKER_SIM_TRUTH(m) = &r.message {
+            let rx = i64::try_from(r.timestamp_us).unwrap_or(i64::MAX);
+            let t = self.clock.align(m.time_usec, rx).local_us;
+            self.samples.push(TruthSample {
+                t_us: t.max(0) as u64,
+                sim_time_us: m.time_usec,
+                v_wind_w: v3(m.wind_n, m.wind_e, m.wind_d),
+                v_air_b: v3(m.v_air_x, m.v_air_y, m.v_air_z),
+                f_drag_w: v3(m.f_drag_n, m.f_drag_e, m.f_drag_d),
+                f_touch_w: v3(m.f_touch_n, m.f_touch_e, m.f_touch_d),
+            });
+        }
+    }
+
+    /// The samples in time order.
+    pub fn finish(mut self) -> Vec<TruthSample> {
+        self.samples.sort_by_key(|t| t.t_us);
+        self.samples
+    }
+}
+
+/// The truth bracketing `t_us` and the interpolation weight of the later one: `None`
+/// outside the truth's span.
+pub fn truth_around(truth: &[TruthSample], t_us: u64) -> Option<(&TruthSample, &TruthSample, f64)> {
+    let i = truth.partition_point(|x| x.t_us <= t_us);
+    if i == 0 || i == truth.len() {
+        return None;
+    }
+    let (a, b) = (&truth[i - 1], &truth[i]);
+    let w = if b.t_us > a.t_us {
+        (t_us - a.t_us) as f64 / (b.t_us - a.t_us) as f64
+    } else {
+        0.0
+    };
+    Some((a, b, w))
 }
 
 /// The result of running the pipeline over records.
@@ -105,9 +156,9 @@ pub fn run_records(
     records: &[Record],
 ) -> Result<ReplayRun, ReplayError> {
     let own = cfg.daemon.component_id;
-    let mut feed = FramePipeline::new(cfg, Pipeline::new(cfg, offsets)?);
+    let mut feed = FramePipeline::new(cfg, pipeline_for(cfg, offsets)?);
     let mut run = ReplayRun::default();
-    let mut truth_clock = ClockAligner::default();
+    let mut truth = TruthCollector::default();
     for r in records {
         run.records += 1;
         let sys = u8::try_from(r.header.system_id).unwrap_or(u8::MAX);
@@ -115,18 +166,7 @@ pub fn run_records(
         if comp == own {
             run.own_system_id.get_or_insert(sys);
         }
-        if let MavMessage::WHISKER_SIM_TRUTH(m) = &r.message {
-            let rx = i64::try_from(r.timestamp_us).unwrap_or(i64::MAX);
-            let t = truth_clock.align(m.time_usec, rx).local_us;
-            run.truth.push(TruthSample {
-                t_us: t.max(0) as u64,
-                sim_time_us: m.time_usec,
-                v_wind_w: v3(m.wind_n, m.wind_e, m.wind_d),
-                v_air_b: v3(m.v_air_x, m.v_air_y, m.v_air_z),
-                f_drag_w: v3(m.f_drag_n, m.f_drag_e, m.f_drag_d),
-                f_touch_w: v3(m.f_touch_n, m.f_touch_e, m.f_touch_d),
-            });
-        }
+        truth.push(r);
         if feed.recorded(r.timestamp_us, sys, comp, &r.message) == RecordedRole::Output {
             if let MavMessage::AIRFLOW_ESTIMATE(m) = &r.message {
                 run.recorded_estimates.push(m.clone());
@@ -136,7 +176,7 @@ pub fn run_records(
     }
     feed.finish();
     run.outputs.extend(feed.drain_outputs());
-    run.truth.sort_by_key(|t| t.t_us);
+    run.truth = truth.finish();
     Ok(run)
 }
 
@@ -173,15 +213,8 @@ pub fn rmse(run: &ReplayRun, from_us: u64, to_us: u64) -> Option<([[f64; 3]; 4],
         if !r.is_ok() || r.t_us < from_us || r.t_us >= to_us {
             continue;
         }
-        let i = tr.partition_point(|x| x.t_us <= r.t_us);
-        if i == 0 || i == tr.len() {
+        let Some((a, b, w)) = truth_around(tr, r.t_us) else {
             continue;
-        }
-        let (a, b) = (&tr[i - 1], &tr[i]);
-        let w = if b.t_us > a.t_us {
-            (r.t_us - a.t_us) as f64 / (b.t_us - a.t_us) as f64
-        } else {
-            0.0
         };
         let lerp = |x: &Vector3<f64>, y: &Vector3<f64>| x + (y - x) * w;
         let e = &r.estimate;
@@ -476,6 +509,119 @@ pub fn command(
     }
     Ok(s)
 }
+
+/// The paper's Table I (`tab:rmse_rel_vel`): RMSE of v_air_b per FRD axis [m/s] on a
+/// test flight for the model-based filter (whisker model), for the filter fed by the
+/// LSTM (`airflow = "lstm"` with `model`), and for the network's output alone.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Table1 {
+    /// Filter with the whisker model: RMSE per axis, estimates.
+    pub ukf: ([f64; 3], usize),
+    /// Filter with the LSTM: RMSE per axis, estimates.
+    pub lstm: ([f64; 3], usize),
+    /// The network alone at every complete 50 Hz window: RMSE per axis, windows.
+    pub network: ([f64; 3], usize),
+    /// Estimates of the LSTM-fed filter whose latest airflow update was the whisker model
+    /// (the fallback while the LSTM's inputs are incomplete or its window fills).
+    pub lstm_fallbacks: u64,
+}
+
+/// The paper's values (m/s): UKF, LSTM.
+pub const PAPER_TABLE1: [[f64; 3]; 2] = [[0.44, 0.34, 0.53], [0.38, 0.31, 0.28]];
+
+/// Computes [`Table1`] over the records of a flight with truth (WHISKER_SIM_TRUTH):
+/// both filters over every FILTER_OK estimate, the network over every window.
+pub fn table1(
+    cfg: &Config,
+    offsets: &[[f64; 2]],
+    records: &[Record],
+    model: &Path,
+) -> Result<Table1, ReplayError> {
+    use crate::config::AirflowChoice;
+    let mut c_ukf = cfg.clone();
+    c_ukf.daemon.airflow = AirflowChoice::WhiskerModel;
+    let mut c_lstm = cfg.clone();
+    c_lstm.daemon.airflow = AirflowChoice::Lstm;
+    c_lstm.daemon.lstm_model = Some(model.to_path_buf());
+    let no_truth = || {
+        ReplayError::Dataset(Box::new(crate::lstm::dataset::DatasetError::Empty {
+            flight: "test flight".into(),
+            cycles: 0,
+            complete: 0,
+        }))
+    };
+    let ukf_run = run_records(&c_ukf, offsets, records)?;
+    let ukf = rmse(&ukf_run, 0, u64::MAX).ok_or_else(no_truth)?;
+    let lstm_run = run_records(&c_lstm, offsets, records)?;
+    let lstm = rmse(&lstm_run, 0, u64::MAX).ok_or_else(no_truth)?;
+    let m = crate::lstm::LstmModel::load(model).map_err(PipelineError::from)?;
+    let flight = crate::lstm::dataset::build_flight(cfg, offsets, records, "test")
+        .map_err(|e| ReplayError::Dataset(Box::new(e)))?;
+    let (mut se, mut n) = ([0.0; 3], 0usize);
+    for end in flight.windows(m.seq_len) {
+        if let Ok(v) = m.predict(&flight.x[end + 1 - m.seq_len..=end]) {
+            let e = v - flight.y[end];
+            for k in 0..3 {
+                se[k] += e[k] * e[k];
+            }
+            n += 1;
+        }
+    }
+    let network = (se.map(|s| (s / n.max(1) as f64).sqrt()), n);
+    let lstm_fallbacks = lstm_run
+        .reports()
+        .iter()
+        .filter(|r| r.airflow_source != crate::pipeline::AirflowSource::Lstm)
+        .count() as u64;
+    Ok(Table1 {
+        ukf: (ukf.0[0], ukf.1),
+        lstm: (lstm.0[0], lstm.1),
+        network,
+        lstm_fallbacks,
+    })
+}
+
+/// Formats [`Table1`] beside the paper's values.
+pub fn format_table1(t: &Table1, flight: &str) -> String {
+    let row = |name: &str, r: &[f64; 3], what: String| {
+        format!(
+            "  {name:<10} {:6.2} {:6.2} {:6.2}   {what}\n",
+            r[0], r[1], r[2]
+        )
+    };
+    let mut s = format!(
+        "Table I: RMSE of v_air_b per body axis [m/s], {flight}\n  {:<10} {:>6} {:>6} {:>6}\n",
+        "", "x", "y", "z"
+    );
+    s.push_str(&row(
+        "UKF",
+        &t.ukf.0,
+        format!("filter, whisker model ({} estimates)", t.ukf.1),
+    ));
+    s.push_str(&row(
+        "LSTM",
+        &t.lstm.0,
+        format!(
+            "filter, airflow = lstm ({} estimates, {} on the whisker-model fallback)",
+            t.lstm.1, t.lstm_fallbacks
+        ),
+    ));
+    s.push_str(&row(
+        "LSTM net",
+        &t.network.0,
+        format!("network alone ({} windows of 50 Hz samples)", t.network.1),
+    ));
+    s.push_str(&row(
+        "paper UKF",
+        &PAPER_TABLE1[0],
+        "hardware flight, tab:rmse_rel_vel".into(),
+    ));
+    s.push_str(&row(
+        "paper LSTM",
+        &PAPER_TABLE1[1],
+        "hardware flight, tab:rmse_rel_vel".into(),
+    ));
+    s
 
 #[cfg(test)]
 mod tests {
