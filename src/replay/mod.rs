@@ -622,6 +622,7 @@ pub fn format_table1(t: &Table1, flight: &str) -> String {
         "hardware flight, tab:rmse_rel_vel".into(),
     ));
     s
+}
 
 #[cfg(test)]
 mod tests {
