@@ -226,6 +226,12 @@ pub struct WhiskerConfig {
     pub rotation: RotationSpec,
     /// Lumped coefficient c_i = ρ/2 c_D a_xy / (k l) [rad/(m/s)²] (sensor identification).
     pub coeff: f64,
+    /// Propeller-wash coefficient κ_i [(m/s)/√N] (issue 7, [`crate::model::prop_wash_b`]):
+    /// the induced velocity the sensor sees along +z_B is κ_i √(T / n) for a total thrust
+    /// T shared by n rotors, as `whiskerd sysid whiskers` identifies it from hover segments.
+    /// 0 (the default) gives the paper's `eq:whisker_measurement` without wash.
+    #[serde(default)]
+    pub wash_coeff: f64,
     /// Magnet polarity.
     pub magnet: MagnetPolarity,
     /// Where the chip is on the I2C bus.
@@ -284,6 +290,71 @@ pub struct FilterConfig {
     /// Unscented transform secondary scaling κ.
     #[serde(default)]
     pub ut_kappa: f64,
+    /// Relative whisker-model noise σ_rel \[-\]: the deflection noise of sensor i is
+    /// `√(r_theta² + (σ_rel |θ̂_i|)²)` with θ̂_i its predicted deflection (issue 7). The
+    /// truth's fin anisotropy, turbulence at the fins and the rod's dynamics make the
+    /// model error grow with the deflection; a constant `r_theta` sized for hover gates
+    /// every whisker update in a 3.6 m/s wind. Default 0 (the paper's constant noise).
+    #[serde(default)]
+    pub r_theta_rel: f64,
+    /// Thrust-scale adaptation (issue 7, [`ThrustScaleConfig`]); absent: off, the
+    /// configured thrust curve is trusted as the paper does.
+    #[serde(default)]
+    pub thrust_scale: ThrustScaleConfig,
+}
+
+/// The thrust-scale state of the filter (issue 7): real thrust = s × the configured
+/// rotor curve, s a slowly varying random walk, adapted only while contact is improbable.
+///
+/// What is observable: in steady hover a constant vertical touch force and a thrust-scale
+/// error look exactly alike (both are a constant vertical force); they differ when the
+/// thrust changes (the scale error grows with it, a touch does not) and in what the
+/// whiskers see (the wash grows with the real thrust; neither sees the touch). So the
+/// filter adapts s only while a touch is improbable — the vehicle has climbed
+/// `min_height` above where the filter started, the horizontal touch estimate is below
+/// `touch_threshold`, and that has held for `resume_after` (not needed before the first
+/// contact) — and then adds the prior "no vertical touch" (σ `no_touch_sigma`) that
+/// resolves the hover ambiguity in favour of s. Otherwise s is held: no process noise and
+/// no update of s (a Schmidt "consider" update), so a pull cannot be absorbed into it.
+/// A purely vertical push that starts while adapting is absorbed into s at the adaptation
+/// rate `q` until the next horizontal sign of contact — the unobservable case above.
+#[derive(Debug, Clone, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ThrustScaleConfig {
+    /// Estimate the thrust scale online. Default false.
+    pub adapt: bool,
+    /// Initial (and, without adaptation, constant) thrust scale s \[-\], e.g. from
+    /// `whiskerd sysid thrust`. Default 1, range (0.3, 3).
+    pub initial: f64,
+    /// Initial σ of s \[-\]. Default 0.1.
+    pub p0: f64,
+    /// Random-walk density of s while adapting \[1/√s\]. Default 0.01.
+    pub q: f64,
+    /// Adapt only while |f_touch| in the horizontal plane is below this \[N\]. Default 0.6.
+    pub touch_threshold: f64,
+    /// σ of the "no vertical touch" prior while adapting \[N\]. Default 0.2.
+    pub no_touch_sigma: f64,
+    /// Time the no-contact condition must hold again before adaptation resumes after a
+    /// contact \[s\]. Default 3.
+    pub resume_after: f64,
+    /// Height above the filter's initial position before adapting (take-off; the ground
+    /// carries the weight before) \[m\]. Default 0.3; 0 adapts from the start.
+    pub min_height: f64,
+}
+
+impl Default for ThrustScaleConfig {
+    fn default() -> Self {
+        Self {
+            adapt: false,
+            initial: 1.0,
+            p0: 0.1,
+            q: 0.01,
+            touch_threshold: 0.6,
+            no_touch_sigma: 0.2,
+            resume_after: 3.0,
+            min_height: 0.3,
+        }
+    }
 }
 
 fn default_gate_probability() -> f64 {
@@ -397,6 +468,7 @@ impl Config {
                 .to_rotation()
                 .map_err(|m| v.err(&k("rotation"), &m))?;
             v.positive(&k("coeff"), w.coeff)?;
+            v.finite(&k("wash_coeff"), w.wash_coeff)?;
             if !(0x0C..=0x0F).contains(&w.i2c.address) {
                 return v.fail(
                     &k("i2c.address"),
@@ -448,6 +520,22 @@ impl Config {
             v.positive(key, x)?;
         }
         v.non_negative("filter.ut_beta", f.ut_beta)?;
+        v.non_negative("filter.r_theta_rel", f.r_theta_rel)?;
+        let ts = &f.thrust_scale;
+        v.finite("filter.thrust_scale.initial", ts.initial)?;
+        if !(ts.initial > 0.3 && ts.initial < 3.0) {
+            return v.fail("filter.thrust_scale.initial", "must be within (0.3, 3)");
+        }
+        for (key, x) in [
+            ("filter.thrust_scale.p0", ts.p0),
+            ("filter.thrust_scale.q", ts.q),
+            ("filter.thrust_scale.touch_threshold", ts.touch_threshold),
+            ("filter.thrust_scale.no_touch_sigma", ts.no_touch_sigma),
+        ] {
+            v.positive(key, x)?;
+        }
+        v.non_negative("filter.thrust_scale.resume_after", ts.resume_after)?;
+        v.non_negative("filter.thrust_scale.min_height", ts.min_height)?;
         v.finite("filter.ut_kappa", f.ut_kappa)?;
         if !(f.gate_probability > 0.0 && f.gate_probability < 1.0) {
             return v.fail("filter.gate_probability", "must be within (0, 1)");

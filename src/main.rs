@@ -30,9 +30,11 @@ fn main() -> anyhow::Result<()> {
         Some("run") => run_cmd(&args[2..]),
         Some("replay") => replay_cmd(&args[2..]),
         Some("train") => train_cmd(&args[2..]),
+        Some("ablate") => ablate_cmd(&args[2..]),
         _ => anyhow::bail!(
             "usage: whiskerd run --config FILE | replay FILE.tlog... [--config FILE] [--out FILE] [--csv FILE] [--window S] [--compare-lstm MODEL]\n       \
              | train FILE.tlog... --out MODEL.safetensors [--val FILE.tlog...] [--config FILE] [--epochs N] [--lr X] [--seq N] [--batch N] [--seed S]\n       \
+             | ablate FILE.tlog... [--config FILE] [--no-ground-offsets]\n       \
              | export FILE.tlog --csv DIR | check-config FILE | sensors --config FILE | calibrate --config FILE [--out FILE]"
         ),
     }
@@ -218,6 +220,40 @@ fn train_cmd(args: &[String]) -> anyhow::Result<()> {
     let offsets = whiskerd::sensor::cli::load_offsets(&cfg, &config)?;
     let summary = whiskerd::train::command(&cfg, &offsets, &c, &mut std::io::stderr())?;
     print!("{summary}");
+    Ok(())
+}
+
+/// `whiskerd ablate FILE.tlog... [--config FILE] [--no-ground-offsets]`: the issue-7
+/// ablation table (whisker offsets from each recording's first 0.8 s on the ground unless
+/// `--no-ground-offsets`, then from the configuration's calibration file).
+fn ablate_cmd(args: &[String]) -> anyhow::Result<()> {
+    // The replays' contact and reset messages are per variant: warnings only by default.
+    if std::env::var_os("RUST_LOG").is_none() {
+        std::env::set_var("RUST_LOG", "warn");
+    }
+    init_logging();
+    let mut files = Vec::new();
+    let mut config = std::path::PathBuf::from(DEFAULT_CONFIG);
+    let mut opts = whiskerd::replay::ablation::AblationOptions::default();
+    let mut it = args.iter();
+    while let Some(a) = it.next() {
+        match a.as_str() {
+            "--config" => config = it.next().context("--config needs a value")?.into(),
+            "--no-ground-offsets" => opts.ground_offsets_s = None,
+            f if f.starts_with("--") => anyhow::bail!("ablate: unknown option {f}"),
+            f => files.push(std::path::PathBuf::from(f)),
+        }
+    }
+    anyhow::ensure!(
+        !files.is_empty(),
+        "usage: whiskerd ablate FILE.tlog... [--config FILE] [--no-ground-offsets]"
+    );
+    let cfg = whiskerd::config::Config::load(&config)?;
+    let offsets = whiskerd::sensor::cli::load_offsets(&cfg, &config)?;
+    print!(
+        "{}",
+        whiskerd::replay::ablation::command(&cfg, &offsets, &files, &opts)?
+    );
     Ok(())
 }
 

@@ -1,7 +1,11 @@
 //! Filter consistency on model-consistent synthetic data (every noise the filter assumes,
-//! with the configured densities): NEES of the 18-dimensional error state and NIS of each
-//! update type, averaged over Monte-Carlo runs, fall inside two-sided 95 % chi-square
-//! bounds.
+//! with the configured densities): NEES of the error state and NIS of each update type,
+//! averaged over Monte-Carlo runs, fall inside two-sided 95 % chi-square bounds.
+//!
+//! The synthetic vehicle hovers at a constant height, so the thrust scale is never adapted
+//! (adaptation waits for a climb, `filter.thrust_scale.min_height`): it stays the known
+//! constant it is in the truth (error exactly 0), and the NEES has N_ERR − 1 = 18 degrees
+//! of freedom.
 
 use nalgebra::Vector3;
 use whiskerd::config::Config;
@@ -64,6 +68,7 @@ fn nees_and_nis_are_consistent() {
             }
             let t = gen.time_us();
             if t >= FIRST_CHECK_US && (t - FIRST_CHECK_US).is_multiple_of(CHECK_EVERY_US) {
+                assert!(!f.thrust_scale_adapting());
                 let e = gen.truth().state.boxminus(f.state());
                 let p = f.covariance();
                 let v = p.cholesky().unwrap().solve(&e).dot(&e);
@@ -84,7 +89,7 @@ fn nees_and_nis_are_consistent() {
             gen.advance();
         }
     }
-    let n = RUNS as u32 * N_ERR as u32;
+    let n = RUNS as u32 * (N_ERR as u32 - 1);
     let lo = chi_square_quantile(0.025, n).unwrap() / RUNS as f64;
     let hi = chi_square_quantile(0.975, n).unwrap() / RUNS as f64;
     let avg: Vec<f64> = nees_sum.iter().map(|s| s / RUNS as f64).collect();

@@ -9,7 +9,7 @@ use super::state::{
 };
 use super::types::*;
 use super::ut::{sigma_offset, UtWeights};
-use crate::config::Config;
+use crate::config::{Config, ThrustScaleConfig};
 use crate::model::{ControlInput, DragModel, RigidBody, RotorModel, WhiskerGeometry};
 use nalgebra::{SMatrix, SVector, Vector3};
 
@@ -33,17 +33,10 @@ const _: () = assert!(
 
 /// Order of the error-state indices in which P is factorized for the sigma points (see
 /// [`WindForceFilter::sigma_offsets`]): the rotational states, then the states the
-/// measurements and the translational dynamics depend on, then f_touch (dynamics only),
-/// then p (nothing depends on it).
+/// measurements and the translational dynamics depend on, then f_touch and the thrust
+/// scale (dynamics only), then p (nothing depends on it).
 const SQRT_ORDER: [usize; N_ERR] = {
-    let blocks = [
-        idx::ATT,
-        idx::OMEGA,
-        idx::V,
-        idx::V_WIND,
-        idx::F_TOUCH,
-        idx::P,
-    ];
+    let blocks = [idx::ATT, idx::OMEGA, idx::V, idx::V_WIND, idx::F_TOUCH];
     let mut out = [0; N_ERR];
     let mut b = 0;
     while b < blocks.len() {
@@ -53,6 +46,12 @@ const SQRT_ORDER: [usize; N_ERR] = {
             k += 1;
         }
         b += 1;
+    }
+    out[15] = idx::THRUST_SCALE;
+    let mut k = 0;
+    while k < 3 {
+        out[16 + k] = idx::P + k;
+        k += 1;
     }
     out
 };
@@ -98,6 +97,8 @@ pub(crate) enum Source {
     Odometry,
     Whiskers,
     Airflow,
+    /// The "no vertical touch" prior of thrust-scale adaptation.
+    NoTouch,
 }
 
 impl Source {
@@ -106,7 +107,58 @@ impl Source {
             Source::Odometry => "odometry",
             Source::Whiskers => "whiskers",
             Source::Airflow => "airflow",
+            Source::NoTouch => "no-touch prior",
         }
+    }
+}
+
+/// Whether the thrust scale is adapted now (issue 7; see [`ThrustScaleConfig`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct ThrustScaleMode {
+    pub(crate) cfg_adapt: bool,
+    pub(crate) initial: f64,
+    pub(crate) p0_var: f64,
+    pub(crate) touch_threshold: f64,
+    pub(crate) no_touch_var: f64,
+    pub(crate) resume_after_us: u64,
+    pub(crate) min_height: f64,
+    /// Adapting now: process noise on s, s updated, the no-touch prior applied.
+    pub(crate) adapting: bool,
+    /// Since when the no-contact condition holds.
+    pub(crate) quiet_since_us: Option<u64>,
+    /// A contact was seen since the filter started (adaptation then waits `resume_after`).
+    pub(crate) contact_seen: bool,
+    /// Adaptation has started since the filter started (until then s is the configured
+    /// constant, of negligible variance).
+    pub(crate) started: bool,
+    /// Down position where the filter started \[m\] (take-off reference).
+    pub(crate) start_down: f64,
+}
+
+impl ThrustScaleMode {
+    fn new(c: &ThrustScaleConfig) -> Self {
+        Self {
+            cfg_adapt: c.adapt,
+            initial: c.initial,
+            p0_var: c.p0 * c.p0,
+            touch_threshold: c.touch_threshold,
+            no_touch_var: c.no_touch_sigma * c.no_touch_sigma,
+            resume_after_us: (c.resume_after * 1e6).round() as u64,
+            min_height: c.min_height,
+            adapting: false,
+            quiet_since_us: None,
+            contact_seen: false,
+            started: false,
+            start_down: 0.0,
+        }
+    }
+
+    fn restart(&mut self, start_down: f64) {
+        self.adapting = false;
+        self.quiet_since_us = None;
+        self.contact_seen = false;
+        self.started = false;
+        self.start_down = start_down;
     }
 }
 
@@ -128,7 +180,9 @@ pub struct WindForceFilter {
     p0: ErrorVector,
     pub(crate) r_odometry: SVector<f64, 12>,
     pub(crate) r_theta_var: f64,
+    pub(crate) r_theta_rel_sq: f64,
     pub(crate) r_airflow_var: Vector3<f64>,
+    pub(crate) thrust_mode: ThrustScaleMode,
     /// Gate thresholds by measurement dimension (index = dimension).
     gate: [f64; 2 * MAX_WHISKERS + 1],
     separable_timeout_us: u64,
@@ -163,6 +217,7 @@ impl WindForceFilter {
             r_s_b: Vector3::zeros(),
             r_bs: nalgebra::Matrix3::identity(),
             coeff: 0.0,
+            wash: 0.0,
             magnet: crate::config::MagnetPolarity::NorthUp,
         }; MAX_WHISKERS];
         for (i, w) in cfg.whiskers.iter().enumerate() {
@@ -197,6 +252,8 @@ impl WindForceFilter {
             p0: initial_variance(f),
             r_odometry,
             r_theta_var: f.r_theta.powi(2),
+            r_theta_rel_sq: f.r_theta_rel.powi(2),
+            thrust_mode: ThrustScaleMode::new(&f.thrust_scale),
             r_airflow_var: Vector3::from(f.r_airflow).map(|s| s * s),
             gate,
             separable_timeout_us: (f.separable_timeout * 1e6).round() as u64,
@@ -227,8 +284,10 @@ impl WindForceFilter {
             omega_b: odom.omega_b,
             f_touch_w: Vector3::zeros(),
             v_wind_w: Vector3::zeros(),
+            thrust_scale: self.thrust_mode.initial,
         };
         self.p = Covariance::from_diagonal(&self.p0);
+        self.thrust_mode.restart(odom.p_w.z);
         self.t_us = t_us;
         self.last_separating_fusion_us = None;
         self.odometry_gated_in_a_row = 0;
@@ -314,6 +373,7 @@ impl WindForceFilter {
             Source::Odometry => &mut self.counters.odometry,
             Source::Whiskers => &mut self.counters.whiskers,
             Source::Airflow => &mut self.counters.airflow,
+            Source::NoTouch => &mut self.counters.no_touch,
         }
     }
 
@@ -488,7 +548,9 @@ impl WindForceFilter {
                 p[(r, c)] = v;
                 p[(c, r)] = v;
             }
-            p[(c, c)] += self.q_density[c] * dt;
+            if c != idx::THRUST_SCALE || self.thrust_mode.adapting {
+                p[(c, c)] += self.q_density[c] * dt;
+            }
         }
         let x = center.boxplus(&mean);
         if !x.is_finite() || !all_finite(p.as_slice()) {
@@ -596,7 +658,7 @@ impl WindForceFilter {
         let Some(ut) = l.solve_lower_triangular(&pxz.transpose()) else {
             return Err(self.fail(EstimatorError::NotPositiveDefinite { stage }));
         };
-        let dx = ut.tr_mul(&w);
+        let mut dx = ut.tr_mul(&w);
         let mut p = self.p;
         let col = |k: usize| &ut.as_slice()[k * M..(k + 1) * M];
         for c in 0..N_ERR {
@@ -605,6 +667,14 @@ impl WindForceFilter {
                 p[(r, c)] = v;
                 p[(c, r)] = v;
             }
+        }
+        if !self.thrust_mode.adapting {
+            // Held thrust scale: the Schmidt ("consider") update with a zero gain row for
+            // s — its mean and variance stay, its cross-covariances are updated — which is
+            // the Joseph form at that gain, so P stays positive definite.
+            let s = idx::THRUST_SCALE;
+            dx[s] = 0.0;
+            p[(s, s)] = self.p[(s, s)];
         }
         let x = self.x.boxplus(&dx);
         if !x.is_finite() || !all_finite(p.as_slice()) {
@@ -619,6 +689,66 @@ impl WindForceFilter {
     /// The gate threshold for a measurement dimension.
     pub fn gate_threshold(&self, dim: usize) -> f64 {
         self.gate.get(dim).copied().unwrap_or(f64::INFINITY)
+    }
+
+    /// Whether the thrust scale is being adapted now (issue 7).
+    pub fn thrust_scale_adapting(&self) -> bool {
+        self.thrust_mode.adapting
+    }
+
+    /// Decides whether the thrust scale adapts from now on (called at every odometry
+    /// update): adaptation is configured, the vehicle has climbed `min_height` above where
+    /// the filter started, the horizontal touch estimate is below `touch_threshold` (and
+    /// the last no-touch prior was not gated), and after a contact that has held for
+    /// `resume_after`.
+    pub(crate) fn update_thrust_scale_mode(&mut self) {
+        let m = &mut self.thrust_mode;
+        if !m.cfg_adapt {
+            m.adapting = false;
+            return;
+        }
+        let f = self.x.f_touch_w;
+        let airborne = m.start_down - self.x.p_w.z >= m.min_height;
+        let quiet = airborne && f.x.hypot(f.y) < m.touch_threshold;
+        if quiet {
+            let since = *m.quiet_since_us.get_or_insert(self.t_us);
+            m.adapting = !m.contact_seen || self.t_us.saturating_sub(since) >= m.resume_after_us;
+            if m.adapting && !m.started {
+                // First adaptation: from the configured constant to an uncertain state.
+                m.started = true;
+                let k = idx::THRUST_SCALE;
+                self.p.row_mut(k).fill(0.0);
+                self.p.column_mut(k).fill(0.0);
+                self.p[(k, k)] = m.p0_var;
+            }
+        } else {
+            if airborne && m.adapting {
+                m.contact_seen = true;
+            }
+            m.quiet_since_us = None;
+            m.adapting = false;
+        }
+    }
+
+    /// While the thrust scale adapts: the prior "no vertical touch", `f_touch_w.z = 0`
+    /// with σ `no_touch_sigma`, a linear update that resolves the hover ambiguity between
+    /// a vertical touch and a thrust-scale error in favour of the scale. Gated like every
+    /// update; a gated prior means a contact and stops adaptation.
+    pub(crate) fn no_touch_update(&mut self) -> Result<(), EstimatorError> {
+        if !self.thrust_mode.adapting {
+            return Ok(());
+        }
+        let k = idx::F_TOUCH + 2;
+        let pxz = SMatrix::<f64, N_ERR, 1>::from_fn(|r, _| self.p[(r, k)]);
+        let s = SMatrix::<f64, 1, 1>::new(self.p[(k, k)] + self.thrust_mode.no_touch_var);
+        let nu = SVector::<f64, 1>::new(-self.x.f_touch_w.z);
+        if let UpdateOutcome::Gated { .. } = self.gain_update(Source::NoTouch, &pxz, &s, &nu, 1)? {
+            let m = &mut self.thrust_mode;
+            m.adapting = false;
+            m.contact_seen = true;
+            m.quiet_since_us = None;
+        }
+        Ok(())
     }
 
     /// Whether a separating (whisker/airflow) fusion happened within the timeout.
@@ -800,7 +930,7 @@ mod tests {
             runs.push((g, calls));
         }
         let ((a, calls_a), (b, calls_b)) = (&runs[0], &runs[1]);
-        assert_eq!((*calls_a, *calls_b), (1 + 2 * 12, 1 + 2 * 18));
+        assert_eq!((*calls_a, *calls_b), (1 + 2 * 12, 1 + 2 * N_ERR));
         assert!(a.x.boxminus(&b.x).norm() < 1e-12);
         assert!((a.p - b.p).abs().max() < 1e-12 * f.p.abs().max());
     }

@@ -75,6 +75,8 @@ impl WindForceFilter {
             }
             _ => self.odometry_gated_in_a_row = 0,
         }
+        self.update_thrust_scale_mode();
+        self.no_touch_update()?;
         Ok(out)
     }
 

@@ -64,11 +64,12 @@ impl WindForceFilter {
                 relative_airflow_b(&qs, &v3(s, 2), &v3(s, 1))
             });
             // f_drag and f_drag + f_touch over (v, f_touch, v_wind). The rotor drag's
-            // thrust is the held f_cmd and its rotor axis the mean attitude's body z: the
-            // attitude's σ (~mrad) moves the in-plane projection by a negligible amount.
+            // thrust is the held f_cmd times the mean thrust scale and its rotor axis the
+            // mean attitude's body z: the attitude's σ (~mrad) moves the in-plane
+            // projection by a negligible amount, the scale's σ (~1 %) the rotor drag by 1 %.
             let drag: DragModel = self.drag;
             let z_b_w = q * Vector3::z();
-            let thrust = self.held_control().f_cmd;
+            let thrust = self.held_control().f_cmd * x.thrust_scale;
             let p9f = sub_covariance::<9>(p, [idx::V, idx::F_TOUCH, idx::V_WIND]);
             let mut m9f = SVector::<f64, 9>::zeros();
             m9f.fixed_rows_mut::<3>(0).copy_from(&x.v_w);
@@ -113,6 +114,10 @@ impl WindForceFilter {
             q_wb: x.q_wb,
             v_w: x.v_w,
             omega_b: x.omega_b,
+            thrust_scale: (
+                x.thrust_scale,
+                p[(idx::THRUST_SCALE, idx::THRUST_SCALE)].max(0.0).sqrt(),
+            ),
         }
     }
 }

@@ -2,6 +2,13 @@
 //! f_touch and v_wind, drag `eq:drag_force` plus the rotor drag of
 //! [`crate::model::rotor_drag_w`]) over one prediction interval.
 //!
+//! Beyond the paper (issue 7) the collective thrust is `s · f_cmd`, with `s` the state's
+//! thrust scale (1 when the configured rotor curve is right), in the thrust term of
+//! `eq:mav_dynamic_model` and in the rotor drag. The torque `τ_cmd` is not scaled: the
+//! rotational dynamics stay independent of the translational states (the sigma points
+//! that share the mean's attitude and rate share its rotation step), and a torque-scale
+//! error is absorbed by the angular-rate process noise (ω follows odometry closely).
+//!
 //! Runge–Kutta 4 on (p, v, ω) with the attitude carried on the unit-quaternion manifold:
 //! the step's attitude is `q_n ⊗ exp(φ)` with φ the integral of the rate by Simpson's rule
 //! on the RK4 rates plus a coning correction (exact for rotation about a fixed axis), and
@@ -101,6 +108,7 @@ impl ProcessModel {
             omega_b: rot.omega_end,
             f_touch_w: x.f_touch_w,
             v_wind_w: x.v_wind_w,
+            thrust_scale: x.thrust_scale,
         }
     }
 
@@ -115,6 +123,7 @@ impl ProcessModel {
     ) -> (Vector3<f64>, Vector3<f64>) {
         let inv_m = 1.0 / self.body.mass;
         let g = self.body.gravity_w();
+        let f_cmd = f_cmd * x.thrust_scale;
         // Everything but the drag is known at each stage.
         let base = |k: usize| (x.f_touch_w - rot.z_w[k] * f_cmd) * inv_m + g;
         let acc = |k: usize, v: &Vector3<f64>| {
@@ -181,6 +190,7 @@ impl ProcessModel {
                     if x.v_w == center.v_w
                         && x.f_touch_w == center.f_touch_w
                         && x.v_wind_w == center.v_wind_w
+                        && x.thrust_scale == center.thrust_scale
                     {
                         *x = State {
                             p_w: x.p_w + dp0,
@@ -226,6 +236,7 @@ mod tests {
             omega_b: Vector3::new(0.8, -0.6, 1.5),
             f_touch_w: Vector3::new(3.0, 1.0, 0.0),
             v_wind_w: Vector3::new(-2.0, 1.0, 0.3),
+            thrust_scale: 0.95,
         }
     }
 
@@ -239,6 +250,30 @@ mod tests {
         };
         let y = m.propagate(&x, &u, 50_000);
         assert!(y.boxminus(&x).norm() < 1e-12);
+    }
+
+    #[test]
+    fn thrust_scale_multiplies_the_collective_thrust() {
+        // With s = 0.9 the hover needs f_cmd = m g / 0.9; the nominal m g sinks at
+        // 0.1 g (RK4 exact for constant acceleration, no airflow at t = 0 so no drag
+        // in the first instant; over 10 ms the drag of 0.01 m/s is ~1e-5 of it).
+        let m = model();
+        let x = State {
+            thrust_scale: 0.9,
+            ..State::default()
+        };
+        let hover = ControlInput {
+            f_cmd: m.body.mass * m.body.gravity / 0.9,
+            tau_cmd_b: Vector3::zeros(),
+        };
+        assert!(m.propagate(&x, &hover, 50_000).boxminus(&x).norm() < 1e-12);
+        let nominal = ControlInput {
+            f_cmd: m.body.mass * m.body.gravity,
+            tau_cmd_b: Vector3::zeros(),
+        };
+        let y = m.propagate(&x, &nominal, 10_000);
+        let a = y.v_w.z / 0.01;
+        assert!((a - 0.1 * m.body.gravity).abs() < 1e-3, "{a}");
     }
 
     #[test]
@@ -322,9 +357,12 @@ mod tests {
         third.omega_b.y += 0.3; // does not
         let mut fourth = x;
         fourth.p_w.y -= 0.7; // shares the rotation and the increments
-        let mut set = [x, other, third, fourth];
+        let mut fifth = x;
+        fifth.thrust_scale = 1.05; // shares the rotation, not the increments
+        let mut set = [x, other, third, fourth, fifth];
         m.propagate_set(&mut set, &u, 30_000);
-        for (a, b) in set.iter().zip([x, other, third, fourth]) {
+        assert_ne!(set[4].v_w, set[0].v_w);
+        for (a, b) in set.iter().zip([x, other, third, fourth, fifth]) {
             assert_eq!(*a, m.propagate(&b, &u, 30_000));
         }
     }

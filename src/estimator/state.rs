@@ -1,28 +1,29 @@
 //! The filter state of `eq:ukf_state` and its error-state layout — the ONE place that
 //! defines which index is what.
 //!
-//! Nominal state (19 values): `p_w`, `q_wb` (unit quaternion, 4), `v_w`, `omega_b`,
-//! `f_touch_w`, `v_wind_w`. Error state (18 values): the same with the attitude replaced by
-//! the 3-parameter GRP error `δp` on the body side (see [`super::attitude`]).
+//! Nominal state (20 values): `p_w`, `q_wb` (unit quaternion, 4), `v_w`, `omega_b`,
+//! `f_touch_w`, `v_wind_w` (`eq:ukf_state`) and, beyond the paper (issue 7), the thrust
+//! scale `thrust_scale` (real thrust = s × the configured rotor curve). Error state (19
+//! values): the same with the attitude replaced by the 3-parameter GRP error `δp` on the
+//! body side (see [`super::attitude`]).
 //!
-//! To add a state (e.g. a thrust scale, rotor drag or propeller wash, issue 7): add a field
-//! to [`State`], an index range in [`idx`], grow [`N_ERR`], extend [`State::boxplus`] /
-//! [`State::boxminus`], and give it a process-noise density and an initial σ in
-//! [`process_noise_density`] and [`initial_variance`]. Nothing else indexes the state by
-//! number.
+//! To add a state: add a field to [`State`], an index range in [`idx`], grow [`N_ERR`],
+//! extend [`State::boxplus`] / [`State::boxminus`], and give it a process-noise density and
+//! an initial σ in [`process_noise_density`] and [`initial_variance`]. Nothing else indexes
+//! the state by number.
 
 use super::attitude::{attitude_difference, grp_to_quat};
 use crate::config::FilterConfig;
 use nalgebra::{SMatrix, SVector, UnitQuaternion, Vector3};
 
 /// Dimension of the error state.
-pub const N_ERR: usize = 18;
+pub const N_ERR: usize = 19;
 /// Number of sigma points of the error state, 2 N_ERR + 1.
 pub const N_SIGMA: usize = 2 * N_ERR + 1;
 /// Number of values of the nominal state (the quaternion has 4).
-pub const N_NOMINAL: usize = 19;
+pub const N_NOMINAL: usize = 20;
 
-/// Start index of each 3-vector block in the error state.
+/// Start index of each 3-vector block (and of the scalar thrust scale) in the error state.
 ///
 /// The rotational blocks come first on purpose: the Cholesky factor of P is lower
 /// triangular, so the sigma points spread along the later columns leave attitude and
@@ -42,6 +43,8 @@ pub mod idx {
     pub const F_TOUCH: usize = 12;
     /// Wind `v_wind_w` \[m/s\].
     pub const V_WIND: usize = 15;
+    /// Thrust scale `s` \[-\] (a scalar, issue 7).
+    pub const THRUST_SCALE: usize = 18;
 }
 
 /// Error-state vector.
@@ -64,6 +67,8 @@ pub struct State {
     pub f_touch_w: Vector3<f64>,
     /// Wind velocity in NED \[m/s\].
     pub v_wind_w: Vector3<f64>,
+    /// Thrust scale s \[-\]: the real collective thrust is `s · f_cmd` (issue 7).
+    pub thrust_scale: f64,
 }
 
 impl Default for State {
@@ -75,6 +80,7 @@ impl Default for State {
             omega_b: Vector3::zeros(),
             f_touch_w: Vector3::zeros(),
             v_wind_w: Vector3::zeros(),
+            thrust_scale: 1.0,
         }
     }
 }
@@ -95,6 +101,7 @@ impl State {
             omega_b: self.omega_b + block(dx, idx::OMEGA),
             f_touch_w: self.f_touch_w + block(dx, idx::F_TOUCH),
             v_wind_w: self.v_wind_w + block(dx, idx::V_WIND),
+            thrust_scale: self.thrust_scale + dx[idx::THRUST_SCALE],
         }
     }
 
@@ -116,6 +123,7 @@ impl State {
             dx[i + 1] = v.y;
             dx[i + 2] = v.z;
         }
+        dx[idx::THRUST_SCALE] = self.thrust_scale - other.thrust_scale;
         ErrorVector::from(dx)
     }
 
@@ -131,10 +139,11 @@ impl State {
         .iter()
         .all(|v| v.iter().all(|x| x.is_finite()))
             && self.q_wb.coords.iter().all(|x| x.is_finite())
+            && self.thrust_scale.is_finite()
     }
 
-    /// The 19 nominal values in the order of `eq:ukf_state`
-    /// (p, q as w x y z, v, ω, f_touch, v_wind).
+    /// The 20 nominal values in the order of `eq:ukf_state`
+    /// (p, q as w x y z, v, ω, f_touch, v_wind), then the thrust scale.
     pub fn to_vector(&self) -> SVector<f64, N_NOMINAL> {
         let q = self.q_wb.quaternion();
         let mut out = SVector::<f64, N_NOMINAL>::zeros();
@@ -147,12 +156,15 @@ impl State {
         out.fixed_rows_mut::<3>(10).copy_from(&self.omega_b);
         out.fixed_rows_mut::<3>(13).copy_from(&self.f_touch_w);
         out.fixed_rows_mut::<3>(16).copy_from(&self.v_wind_w);
+        out[19] = self.thrust_scale;
         out
     }
 }
 
 /// Continuous-time process-noise densities squared, per error-state index: the variance
-/// added over a step dt is `q² dt` (random walks for f_touch and v_wind).
+/// added over a step dt is `q² dt` (random walks for f_touch and v_wind). The thrust
+/// scale's density is that of adaptation (`filter.thrust_scale.q`); the filter applies it
+/// only while it adapts.
 pub fn process_noise_density(f: &FilterConfig) -> ErrorVector {
     let mut q = ErrorVector::zeros();
     for (start, sigma) in [
@@ -167,11 +179,19 @@ pub fn process_noise_density(f: &FilterConfig) -> ErrorVector {
             q[start + k] = sigma * sigma;
         }
     }
+    q[idx::THRUST_SCALE] = f.thrust_scale.q.powi(2);
     q
 }
 
+/// σ of the thrust scale before it is first adapted (and always with
+/// `filter.thrust_scale.adapt = false`): a known constant, kept as a state of negligible
+/// variance so the sizes stay static.
+pub const FIXED_THRUST_SCALE_SIGMA: f64 = 1e-6;
+
 /// Initial variances: the kinematic states get the odometry noise they were initialized
-/// from, f_touch and v_wind their configured initial σ.
+/// from, f_touch and v_wind their configured initial σ. The thrust scale starts as the
+/// known constant `filter.thrust_scale.initial` ([`FIXED_THRUST_SCALE_SIGMA`]); its σ
+/// becomes `filter.thrust_scale.p0` when adaptation first starts (see the filter).
 pub fn initial_variance(f: &FilterConfig) -> ErrorVector {
     let mut p = ErrorVector::zeros();
     for (start, sigma) in [
@@ -186,6 +206,7 @@ pub fn initial_variance(f: &FilterConfig) -> ErrorVector {
             p[start + k] = sigma * sigma;
         }
     }
+    p[idx::THRUST_SCALE] = FIXED_THRUST_SCALE_SIGMA * FIXED_THRUST_SCALE_SIGMA;
     p
 }
 
@@ -202,6 +223,7 @@ mod tests {
             omega_b: Vector3::new(0.01, 0.2, -0.3),
             f_touch_w: Vector3::new(4.0, 0.0, -1.0),
             v_wind_w: Vector3::new(3.0, 1.0, 0.0),
+            thrust_scale: 0.93,
         };
         let dx = ErrorVector::from_fn(|i, _| {
             0.01 * (i as f64 + 1.0) * if i % 2 == 0 { 1.0 } else { -1.0 }
@@ -218,6 +240,7 @@ mod tests {
         let v = x.to_vector();
         assert_eq!(v[3], x.q_wb.w);
         assert_eq!(v[16], 3.0);
+        assert_eq!(v[19], 0.93);
     }
 
     #[test]
@@ -236,6 +259,8 @@ mod tests {
                 seen[s + k] = true;
             }
         }
+        assert!(!seen[idx::THRUST_SCALE]);
+        seen[idx::THRUST_SCALE] = true;
         assert!(seen.iter().all(|&b| b));
     }
 }

@@ -116,6 +116,9 @@ pub struct Scenario {
     /// `drag.rotor_drag_coeff`. Lets a test fly truth with rotor drag against a filter
     /// configured without it (and vice versa).
     pub truth_rotor_drag_coeff: Option<f64>,
+    /// Thrust scale of the truth (real thrust = s × the configured curve, issue 7);
+    /// `None` = the config's `filter.thrust_scale.initial`.
+    pub truth_thrust_scale: Option<f64>,
 }
 
 impl Default for Scenario {
@@ -131,6 +134,7 @@ impl Default for Scenario {
             whiskers: true,
             airflow: false,
             truth_rotor_drag_coeff: None,
+            truth_thrust_scale: None,
         }
     }
 }
@@ -203,6 +207,7 @@ pub struct SyntheticRun {
     drag: DragModel,
     body: RigidBody,
     whiskers: [Option<WhiskerGeometry>; MAX_WHISKERS],
+    n_rotors: usize,
     rng: Rng,
     t_us: u64,
     x: State,
@@ -212,6 +217,7 @@ pub struct SyntheticRun {
     q_sigma: [f64; 6],
     r_odom: [f64; 4],
     r_theta: f64,
+    r_theta_rel: f64,
     r_airflow: Vector3<f64>,
 }
 
@@ -237,6 +243,9 @@ impl SyntheticRun {
             omega_b: Vector3::zeros(),
             f_touch_w: Vector3::zeros(),
             v_wind_w: scenario.wind_w,
+            thrust_scale: scenario
+                .truth_thrust_scale
+                .unwrap_or(f.thrust_scale.initial),
         };
         let mut run = Self {
             scenario,
@@ -244,6 +253,7 @@ impl SyntheticRun {
             drag,
             body,
             whiskers,
+            n_rotors: cfg.rotors.len().max(1),
             rng: Rng::new(seed),
             t_us: 0,
             x,
@@ -260,6 +270,7 @@ impl SyntheticRun {
             ],
             r_odom: [f.r_position, f.r_attitude, f.r_velocity, f.r_omega],
             r_theta: f.r_theta,
+            r_theta_rel: f.r_theta_rel,
             r_airflow: Vector3::from(f.r_airflow),
         };
         run.x.f_touch_w = run.touch_at(0);
@@ -281,7 +292,7 @@ impl SyntheticRun {
                 &self.x.v_wind_w,
                 &self.x.v_w,
                 &(self.x.q_wb * Vector3::z()),
-                self.u.f_cmd,
+                self.u.f_cmd * self.x.thrust_scale,
             ),
             v_air_b: relative_airflow_b(&self.x.q_wb, &self.x.v_wind_w, &self.x.v_w),
         }
@@ -345,11 +356,15 @@ impl SyntheticRun {
 
     fn whisker_sample(&mut self) -> WhiskerAngles {
         let v_inf_b = relative_airflow_b(&self.x.q_wb, &self.x.v_wind_w, &self.x.v_w);
+        let per_rotor = self.u.f_cmd * self.x.thrust_scale / self.n_rotors as f64;
         let mut a = WhiskerAngles::default();
         for i in 0..MAX_WHISKERS {
             if let Some(g) = self.whiskers[i] {
-                let n = self.noise(&Vector3::repeat(self.r_theta));
-                a.theta[i] = Some(g.deflection(&v_inf_b, &self.x.omega_b) + Vector2::new(n.x, n.y));
+                let th = g.deflection_in_wash(&v_inf_b, &self.x.omega_b, per_rotor);
+                // The filter's noise model: σ² = r_theta² + (r_theta_rel |θ|)².
+                let sigma = (self.r_theta.powi(2) + (self.r_theta_rel * th.norm()).powi(2)).sqrt();
+                let n = self.noise(&Vector3::repeat(sigma));
+                a.theta[i] = Some(th + Vector2::new(n.x, n.y));
             }
         }
         a

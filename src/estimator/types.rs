@@ -109,6 +109,8 @@ pub struct Counters {
     pub whiskers: SourceCounters,
     /// Body-airflow updates.
     pub airflow: SourceCounters,
+    /// "No vertical touch" priors of thrust-scale adaptation (issue 7).
+    pub no_touch: SourceCounters,
     /// Numerical failures (covariance not positive definite, non-finite state).
     pub numerical_failures: u64,
     /// Calls to reset.
@@ -162,6 +164,8 @@ pub struct Estimate {
     pub v_w: Vector3<f64>,
     /// Angular rate \[rad/s\] (FRD).
     pub omega_b: Vector3<f64>,
+    /// Thrust scale s (real thrust = s × the configured rotor curve, issue 7) and its σ.
+    pub thrust_scale: (f64, f64),
 }
 
 /// Errors of the estimator.

@@ -1,6 +1,11 @@
 //! Whisker aiding source: the deflection angles of all present sensors, fused together
 //! through the unscented transform of `eq:rel_airflow_in_body`,
 //! `eq:rel_airflow_whisker_in_whisker_frame` and `eq:whisker_measurement`.
+//!
+//! Beyond the paper (issue 7): the propeller wash at each sensor
+//! ([`crate::model::WhiskerGeometry::deflection_in_wash`], coefficient `whiskers[i].wash_coeff`)
+//! from the held thrust times the mean thrust scale, and a deflection noise that grows
+//! with the predicted deflection, `σ_i² = r_theta² + (r_theta_rel |θ̂_i|)²`.
 
 use super::filter::{Source, WindForceFilter};
 use super::state::idx;
@@ -59,16 +64,28 @@ impl WindForceFilter {
         angles: &WhiskerAngles,
         slots: &[usize],
     ) -> Result<UpdateOutcome, EstimatorError> {
+        let geo = self.whiskers;
+        // Real thrust per rotor for the wash: the held f_cmd times the mean thrust scale
+        // (the scale's σ of ~1 % moves the wash by 0.5 %, so h is taken at the mean and
+        // does not depend on the scale's sigma points).
+        let per_rotor = (self.held_control().f_cmd * self.x.thrust_scale).max(0.0)
+            / self.rotors.len().max(1) as f64;
+        let v_inf_mean = relative_airflow_b(&self.x.q_wb, &self.x.v_wind_w, &self.x.v_w);
         let mut z = SVector::<f64, M>::zeros();
         let mut r = SVector::<f64, M>::repeat(1.0);
         for (j, &i) in slots.iter().enumerate() {
             let th = angles.theta[i].unwrap_or_default();
             z[2 * j] = th.x;
             z[2 * j + 1] = th.y;
-            r[2 * j] = self.r_theta_var;
-            r[2 * j + 1] = self.r_theta_var;
+            let var = if self.r_theta_rel_sq > 0.0 {
+                let pred = geo[i].deflection_in_wash(&v_inf_mean, &self.x.omega_b, per_rotor);
+                self.r_theta_var + self.r_theta_rel_sq * pred.norm_squared()
+            } else {
+                self.r_theta_var
+            };
+            r[2 * j] = var;
+            r[2 * j + 1] = var;
         }
-        let geo = self.whiskers;
         let mut sel = [0usize; MAX_WHISKERS];
         sel[..slots.len()].copy_from_slice(slots);
         let n = slots.len();
@@ -78,7 +95,7 @@ impl WindForceFilter {
             let v_inf_b = relative_airflow_b(&x.q_wb, &x.v_wind_w, &x.v_w);
             let mut out = SVector::<f64, M>::zeros();
             for (j, &i) in sel[..n].iter().enumerate() {
-                let th = geo[i].deflection(&v_inf_b, &x.omega_b);
+                let th = geo[i].deflection_in_wash(&v_inf_b, &x.omega_b, per_rotor);
                 out[2 * j] = th.x;
                 out[2 * j + 1] = th.y;
             }

@@ -84,6 +84,8 @@ pub struct WhiskerGeometry {
     pub r_bs: Matrix3<f64>,
     /// Lumped coefficient c_i \[rad/(m/s)²\].
     pub coeff: f64,
+    /// Propeller-wash coefficient κ_i \[(m/s)/√N\] ([`super::prop_wash_b`]; 0: none).
+    pub wash: f64,
     /// Magnet polarity.
     pub magnet: MagnetPolarity,
 }
@@ -97,6 +99,7 @@ impl WhiskerGeometry {
             r_s_b: Vector3::from(w.position_b),
             r_bs: *q.to_rotation_matrix().matrix(),
             coeff: w.coeff,
+            wash: w.wash_coeff,
             magnet: w.magnet,
         })
     }
@@ -107,6 +110,22 @@ impl WhiskerGeometry {
     pub fn deflection(&self, v_inf_b: &Vector3<f64>, omega_b: &Vector3<f64>) -> Vector2<f64> {
         let v_s = airflow_at_whisker_s(v_inf_b, omega_b, &self.r_s_b, &self.r_bs);
         whisker_deflection(&v_s, self.coeff)
+    }
+
+    /// Predicted deflection with the propeller wash (issue 7), extending
+    /// `eq:rel_airflow_whisker_in_whisker_frame` by the induced velocity at the sensor:
+    /// `v_s = R_B^Sᵀ (v_inf_b − ω_b × r_s_b + v_wash_b)`, `v_wash_b = κ_i √(T/n) e3_B`
+    /// ([`super::prop_wash_b`] with all n rotors at the mean thrust T/n), then
+    /// `eq:whisker_measurement`. `thrust_per_rotor` is the real thrust per rotor T/n \[N\].
+    #[inline]
+    pub fn deflection_in_wash(
+        &self,
+        v_inf_b: &Vector3<f64>,
+        omega_b: &Vector3<f64>,
+        thrust_per_rotor: f64,
+    ) -> Vector2<f64> {
+        let wash = super::prop_wash_b(self.wash, &[thrust_per_rotor]);
+        self.deflection(&(v_inf_b + wash), omega_b)
     }
 }
 
@@ -151,6 +170,40 @@ mod tests {
             lumped_coefficient(&literal, &Vector3::new(0.0, 0.0, 3.0)),
             None
         );
+    }
+
+    #[test]
+    fn wash_adds_downward_airflow_before_the_sensor_rotation() {
+        // A guard whisker: rod along +x_B, x_S along −z_B. In still air at hover (no
+        // rotation) the wash κ √(T/n) e3_B is airflow along −x_S: θ_y = −c w².
+        let g = WhiskerGeometry {
+            r_s_b: Vector3::new(0.36, 0.0, -0.02),
+            r_bs: Matrix3::from_columns(&[
+                Vector3::new(0.0, 0.0, -1.0),
+                Vector3::new(0.0, 1.0, 0.0),
+                Vector3::new(1.0, 0.0, 0.0),
+            ]),
+            coeff: 0.016,
+            wash: 0.3,
+            magnet: MagnetPolarity::NorthUp,
+        };
+        let w = 0.3 * 2.25f64.sqrt();
+        let th = g.deflection_in_wash(&Vector3::zeros(), &Vector3::zeros(), 2.25);
+        assert!(
+            (th - Vector2::new(0.0, -0.016 * w * w)).norm() < 1e-12,
+            "{th}"
+        );
+        // Without wash it is the paper's model.
+        let v = Vector3::new(1.0, -0.5, 0.2);
+        let no = WhiskerGeometry { wash: 0.0, ..g };
+        assert_eq!(
+            no.deflection_in_wash(&v, &Vector3::zeros(), 2.25),
+            no.deflection(&v, &Vector3::zeros())
+        );
+        // The wash equals an airflow at the CoM of the same body-frame value.
+        let with = g.deflection_in_wash(&v, &Vector3::zeros(), 2.25);
+        let same = no.deflection(&(v + Vector3::new(0.0, 0.0, w)), &Vector3::zeros());
+        assert!((with - same).norm() < 1e-15);
     }
 
     #[test]

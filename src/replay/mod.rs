@@ -7,6 +7,8 @@
 //! (the messages the daemon publishes) and to CSV. With WHISKER_SIM_TRUTH in the recording
 //! the RMSE per quantity and axis is computed (whole run and per time window).
 
+pub mod ablation;
+
 use crate::config::Config;
 use crate::dialect::{self as d, MavMessage};
 use crate::link::timesync::ClockAligner;
