@@ -313,6 +313,26 @@ impl Core {
         }
     }
 
+    /// A frame the autopilot link received or sent: recorded; received ones are decoded
+    /// into pipeline inputs, our own HEARTBEATs advance the arrival timeline.
+    fn link_frame(&mut self, clock: &DaemonClock, ev: LinkEvent) {
+        match ev {
+            LinkEvent::Received(rec) => {
+                let ts = clock.at_link_us(rec.t_us);
+                self.record_raw(ts, &rec.raw);
+                self.frame(ts, &rec.header, &rec.msg);
+            }
+            LinkEvent::Sent(rec) => {
+                let ts = clock.at_link_us(rec.t_us);
+                self.record_raw(ts, &rec.raw);
+                if matches!(rec.msg, MavMessage::HEARTBEAT(_)) {
+                    self.advance(ts);
+                }
+            }
+            _ => {}
+        }
+    }
+
     fn advance(&mut self, ts: u64) {
         self.feed.advance(ts);
         self.publish();
@@ -471,18 +491,7 @@ pub async fn run(
                     break;
                 };
                 match ev {
-                    LinkEvent::Received(rec) => {
-                        let ts = clock.at_link_us(rec.t_us);
-                        core.record_raw(ts, &rec.raw);
-                        core.frame(ts, &rec.header, &rec.msg);
-                    }
-                    LinkEvent::Sent(rec) => {
-                        let ts = clock.at_link_us(rec.t_us);
-                        core.record_raw(ts, &rec.raw);
-                        if matches!(rec.msg, MavMessage::HEARTBEAT(_)) {
-                            core.advance(ts);
-                        }
-                    }
+                    LinkEvent::Received(_) | LinkEvent::Sent(_) => core.link_frame(&clock, ev),
                     LinkEvent::AutopilotDetected(info) => tracing::info!(
                         system = info.system_id,
                         component = info.component_id,
@@ -537,11 +546,24 @@ pub async fn run(
         }
     }
     let _ = ctx.notifier.stopping();
-    let link_counters = ap.counters();
-    ap.shutdown().await;
+    // Nothing the links and the sampler handed over is lost: the frames still queued are
+    // recorded and fed as usual (their outputs have nowhere to go any more).
+    let ap_counters = ap.counters_ref();
+    let rest = ap.shutdown_and_drain().await;
     for o in outputs {
         o.shutdown().await;
     }
+    core.fanout = link::OutputFanout::new();
+    for ev in rest {
+        core.link_frame(&clock, ev);
+    }
+    if sampler_running {
+        while let Ok(ev) = wh_rx.try_recv() {
+            let sys = identity.get().unwrap_or(0);
+            core.whisker_cycle(&clock, sys, &ev);
+        }
+    }
+    let link_counters = ap_counters.snapshot();
     drop(wh_rx);
     if let Some(t) = bridge {
         match tokio::task::spawn_blocking(move || t.join()).await {

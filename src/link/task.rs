@@ -283,6 +283,18 @@ impl LinkHandle {
         let _ = self.shutdown.send(true);
         let _ = self.task.await;
     }
+
+    /// Stops the task and returns the events it queued that were not read yet (frames
+    /// received or sent just before the stop), so that a recording loses none of them.
+    pub async fn shutdown_and_drain(mut self) -> Vec<LinkEvent> {
+        let _ = self.shutdown.send(true);
+        let _ = (&mut self.task).await;
+        let mut rest = Vec::new();
+        while let Ok(ev) = self.events.try_recv() {
+            rest.push(ev);
+        }
+        rest
+    }
 }
 
 /// Starts a link task on the current tokio runtime.
