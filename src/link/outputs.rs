@@ -14,7 +14,13 @@
 //! - WIND (#168, ardupilotmega): `direction` the wind comes FROM, degrees clockwise from
 //!   north in [0, 360) (a wind blowing toward the east comes from 270°); `speed` the
 //!   horizontal speed [m/s]; `speed_z` the NED down component [m/s] (positive = air moving
-//!   down; the spec gives no sign, this is ArduPilot's convention).
+//!   down; the spec gives no sign, this is ArduPilot's convention). ArduPilot's own WIND
+//!   (`GCS_MAVLINK::send_wind`) is `degrees(atan2(-wind_e, -wind_n))`, the same bearing
+//!   but in (−180, 180], and `speed` = |wind| in 3-D, equal to ours whenever its wind has
+//!   no vertical component (EKF3 estimates none); we follow the spec's "speed in ground
+//!   plane" because our wind is 3-D. MAVProxy's console and Mission Planner show the
+//!   bearing and speed as sent. `tests/gcs/test_live.py` checks these against WIND_COV
+//!   as pymavlink decodes them from a live daemon.
 //! - DEBUG_VECT named `F_TOUCH`, `F_DRAG` (world NED [N]) and `V_AIR` (body FRD [m/s]).
 //! - AIRFLOW_ESTIMATE (project dialect): everything with variances.
 
