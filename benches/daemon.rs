@@ -146,7 +146,14 @@ fn bench(c: &mut Criterion) {
     }
     g.sample_size(10);
     g.bench_function("replay_20s", |b| {
-        b.iter(|| black_box(replay::run_records(&cfg, &[], &records).unwrap().outputs.len()))
+        b.iter(|| {
+            black_box(
+                replay::run_records(&cfg, &[], &records)
+                    .unwrap()
+                    .outputs
+                    .len(),
+            )
+        })
     });
     g.finish();
     drop(writer);
