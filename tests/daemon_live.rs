@@ -410,11 +410,17 @@ fn stopped_odometry_sets_health_flags_and_recovers() {
             r.health
         );
     }
+    // The reset comes with the first odometry after the resume, whose sample time (the
+    // estimate's time) may precede `resume_us` by the odometry latency and the mock's
+    // step: as for `during`, 200 ms of slack.
+    let resets: Vec<i64> = reports
+        .iter()
+        .filter(|r| r.health & health::RESET != 0)
+        .map(|r| r.t_us as i64 - resume_us as i64)
+        .collect();
     assert!(
-        reports
-            .iter()
-            .any(|r| r.t_us > resume_us && r.health & health::RESET != 0),
-        "no RESET after recovery"
+        resets.iter().any(|&dt| dt > -200_000),
+        "no RESET after recovery (RESET estimates at {resets:?} µs from the resume)"
     );
     assert!(
         texts.iter().any(|t| t.contains("odometry stale")),
