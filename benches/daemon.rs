@@ -35,7 +35,7 @@ use whiskerd::link::framing::{encode_v2, Decoded, FrameDecoder};
 use whiskerd::link::inputs::Decoder;
 use whiskerd::pipeline::frontend::{decoder_config, FramePipeline};
 use whiskerd::pipeline::publish::Publisher;
-use whiskerd::pipeline::Pipeline;
+use whiskerd::pipeline::pipeline_for;
 use whiskerd::record::{Record, TlogWriter, WriterOptions};
 use whiskerd::replay;
 
@@ -76,7 +76,7 @@ fn bench(c: &mut Criterion) {
     println!("frames in the second fed: {} {by_name:?}", second.len());
 
     // The daemon's state after 10 s of flight.
-    let mut feed = FramePipeline::new(&cfg, Pipeline::new(&cfg, &[]).unwrap());
+    let mut feed = FramePipeline::new(&cfg, pipeline_for(&cfg, &[]).unwrap());
     let mut publisher = Publisher::new();
     let mut link_decoder = Decoder::new(decoder_config(&cfg));
     for r in &warm {
