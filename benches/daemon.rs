@@ -34,8 +34,8 @@ use whiskerd::dialect::MavMessage;
 use whiskerd::link::framing::{encode_v2, Decoded, FrameDecoder};
 use whiskerd::link::inputs::Decoder;
 use whiskerd::pipeline::frontend::{decoder_config, FramePipeline};
-use whiskerd::pipeline::publish::Publisher;
 use whiskerd::pipeline::pipeline_for;
+use whiskerd::pipeline::publish::Publisher;
 use whiskerd::record::{Record, TlogWriter, WriterOptions};
 use whiskerd::replay;
 
