@@ -210,6 +210,27 @@ fn the_config_switch_is_validated() {
     ));
     let _ = std::fs::remove_file(&bad);
     assert!(e.contains("malformed safetensors"), "{e}");
+    // A relative model path is relative to the configuration file.
+    let dir = std::env::temp_dir().join(format!("whiskerd-cfgdir-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let p = whiskerd::train::net::Params::init(whiskerd::train::net::Dims::PAPER, 3);
+    let model = p
+        .to_model(
+            whiskerd::lstm::Normalisation::identity(),
+            nalgebra::Vector3::repeat(0.3),
+            5,
+            Default::default(),
+        )
+        .unwrap();
+    model.save(dir.join("m.safetensors")).unwrap();
+    std::fs::write(
+        dir.join("v.toml"),
+        format!("{base}\n[daemon]\nairflow = \"lstm\"\nlstm_model = \"m.safetensors\"\n"),
+    )
+    .unwrap();
+    let c = Config::load(dir.join("v.toml")).unwrap();
+    assert_eq!(c.daemon.lstm_model, Some(dir.join("m.safetensors")));
+    let _ = std::fs::remove_dir_all(&dir);
     // The default is the whisker model and needs no file.
     let c = Config::from_toml_str(&base, "t.toml").unwrap();
     assert_eq!(

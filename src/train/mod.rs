@@ -510,7 +510,6 @@ pub fn command(
             f.unlabelled
         );
     }
-    let every = (c.opts.epochs / 40).max(1);
     let t = train(&train_f, &val_f, &c.opts, |p| match p {
         Progress::Batch { epoch, done, total } => {
             if c.progress_line && (done % 16 == 0 || done == total) {
@@ -523,23 +522,21 @@ pub fn command(
             }
         }
         Progress::Epoch(s) => {
-            if s.epoch % every == 0 || s.epoch == 1 || s.epoch == c.opts.epochs {
-                let val = match s.val_rmse {
-                    Some(r) => format!(
-                        "val loss {:.4} RMSE x {:.3} y {:.3} z {:.3} m/s",
-                        s.val_loss.unwrap_or(f64::NAN),
-                        r[0],
-                        r[1],
-                        r[2]
-                    ),
-                    None => "no validation data".into(),
-                };
-                let _ = writeln!(
-                    log,
-                    "\repoch {:>4}/{}  train loss {:.4}  {val}  [{:.0} s]",
-                    s.epoch, c.opts.epochs, s.train_loss, s.elapsed_s
-                );
-            }
+            let val = match s.val_rmse {
+                Some(r) => format!(
+                    "val loss {:.4} RMSE x {:.3} y {:.3} z {:.3} m/s",
+                    s.val_loss.unwrap_or(f64::NAN),
+                    r[0],
+                    r[1],
+                    r[2]
+                ),
+                None => "no validation data".into(),
+            };
+            let _ = writeln!(
+                log,
+                "\repoch {:>4}/{}  train loss {:.4}  {val}  [{:.0} s]",
+                s.epoch, c.opts.epochs, s.train_loss, s.elapsed_s
+            );
         }
     })?;
     t.model.save(&c.out)?;

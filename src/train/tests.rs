@@ -277,3 +277,37 @@ fn bad_options_are_errors() {
         Err(TrainError::NoData { seq_len: 5 })
     ));
 }
+
+#[test]
+fn the_noise_comes_from_the_metadata_variance_without_a_noise_tensor() {
+    let flights = [synthetic_flight(5, 40)];
+    let norm = NormF64::from_flights(&flights);
+    let mut md = BTreeMap::new();
+    md.insert(RESIDUAL_VAR_KEY.to_string(), "0.25,0.0625,1.0".to_string());
+    let model = Params::init(Dims::PAPER, 1)
+        .to_model(norm.to_model(), Vector3::new(9.0, 9.0, 9.0), 5, md)
+        .unwrap();
+    let mut file = model.to_tensor_file();
+    // With the tensor, the tensor is the σ.
+    assert_eq!(
+        LstmModel::from_tensor_file(&file).unwrap().sigma_v_air_b,
+        Vector3::new(9.0, 9.0, 9.0)
+    );
+    file.tensors.remove("noise.sigma_v_air_b");
+    let m = LstmModel::from_bytes(&file.to_bytes()).unwrap();
+    assert_eq!(m.sigma_v_air_b, Vector3::new(0.5, 0.25, 1.0));
+    for bad in ["0.25,0.0625", "0.25,-1,1", "a,b,c", "0.25,NaN,1"] {
+        file.metadata
+            .insert(RESIDUAL_VAR_KEY.to_string(), bad.to_string());
+        let e = LstmModel::from_tensor_file(&file).unwrap_err();
+        assert!(
+            matches!(&e, LstmError::Metadata { key, .. } if key == RESIDUAL_VAR_KEY),
+            "{bad}: {e}"
+        );
+    }
+    file.metadata.remove(RESIDUAL_VAR_KEY);
+    assert!(matches!(
+        LstmModel::from_tensor_file(&file),
+        Err(LstmError::Missing { .. })
+    ));
+}
