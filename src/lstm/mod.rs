@@ -203,10 +203,49 @@ pub struct LstmModel {
     pub metadata: BTreeMap<String, String>,
 }
 
-#[inline]
-fn sigmoid(x: f32) -> f32 {
-    1.0 / (1.0 + (-x).exp())
+/// `e^x` in `f32` without branches (the gate loops vectorise): `x = n ln2 + r` with
+/// `|r| ≤ ln2/2`, `e^r` by its Taylor series to degree 7 (truncation below 5e-9 relative),
+/// `2^n` through the exponent bits. `x` is clamped to ±87 (the result stays normal; the
+/// sigmoid and tanh built on it are saturated there anyway). Relative error ~1e-7, like
+/// the library's `expf`.
+#[inline(always)]
+fn exp_f32(x: f32) -> f32 {
+    // Round to nearest by the float-add trick: exact for |x log2 e| < 2^22.
+    const SHIFT: f32 = 12_582_912.0; // 1.5 · 2^23
+                                     // ln 2 = LN2_HI + LN2_LO with LN2_HI = 355/512 (9 significant bits, so n · LN2_HI is
+                                     // exact for |n| ≤ 128).
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    let x = x.clamp(-87.0, 87.0);
+    let t = x * std::f32::consts::LOG2_E + SHIFT;
+    let n = t - SHIFT;
+    let n_i = t.to_bits().wrapping_sub(SHIFT.to_bits()) as i32;
+    let r = (x - n * LN2_HI) - n * LN2_LO;
+    let p = 1.0
+        + r * (1.0
+            + r * (1.0 / 2.0
+                + r * (1.0 / 6.0
+                    + r * (1.0 / 24.0
+                        + r * (1.0 / 120.0 + r * (1.0 / 720.0 + r * (1.0 / 5040.0)))))));
+    p * f32::from_bits(((n_i + 127) as u32) << 23)
 }
+
+#[inline(always)]
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + exp_f32(-x))
+}
+
+/// Pre-activation scale per gate row: tanh(z) = 2σ(2z) − 1 for the g rows, so one
+/// vectorised sigmoid serves all four gates.
+const GATE_SCALE: [f32; GATES] = {
+    let mut s = [1.0; GATES];
+    let mut k = 2 * HIDDEN_SIZE;
+    while k < 3 * HIDDEN_SIZE {
+        s[k] = 2.0;
+        k += 1;
+    }
+    s
+};
 
 /// One LSTM cell step in PyTorch's formulation, gates `z = pre + W_hh h` in order
 /// (i, f, g, o): `c' = σ(f) c + σ(i) tanh(g)`, `h' = σ(o) tanh(c')`.
@@ -218,13 +257,26 @@ fn cell(
     c: &mut SVector<f32, HIDDEN_SIZE>,
 ) {
     let z = pre + w_hh * *h;
-    for k in 0..HIDDEN_SIZE {
-        let i = sigmoid(z[k]);
-        let f = sigmoid(z[HIDDEN_SIZE + k]);
-        let g = z[2 * HIDDEN_SIZE + k].tanh();
-        let o = sigmoid(z[3 * HIDDEN_SIZE + k]);
-        c[k] = f * c[k] + i * g;
-        h[k] = o * c[k].tanh();
+    activate(&z, h, c);
+}
+
+/// The gate nonlinearities and the state update for pre-activations `z`.
+#[inline(always)]
+fn activate(
+    z: &SVector<f32, GATES>,
+    h: &mut SVector<f32, HIDDEN_SIZE>,
+    c: &mut SVector<f32, HIDDEN_SIZE>,
+) {
+    let mut a = [0.0f32; GATES];
+    for (k, ak) in a.iter_mut().enumerate() {
+        *ak = sigmoid(GATE_SCALE[k] * z[k]);
+    }
+    const H: usize = HIDDEN_SIZE;
+    for k in 0..H {
+        let g = 2.0 * a[2 * H + k] - 1.0;
+        let cv = a[H + k] * c[k] + a[k] * g;
+        c[k] = cv;
+        h[k] = a[3 * H + k] * (2.0 * sigmoid(2.0 * cv) - 1.0);
     }
 }
 
@@ -458,22 +510,50 @@ impl LstmModel {
         self.weights.w_ih0 * x_n + self.weights.b0
     }
 
-    /// Runs the network from a zero state over pre-projected layer-0 inputs (oldest first)
-    /// and returns the normalised output of the last step.
+    /// Both layers' first step from the zero state for one pre-projected sample (no
+    /// recurrent product: `W_hh · 0 = 0`). Every window starting at this sample starts
+    /// from this state, so the live source computes it once, when the sample arrives.
     #[inline]
-    fn run_projected<'a>(
-        &self,
-        pre0: impl Iterator<Item = &'a SVector<f32, GATES>>,
-    ) -> SVector<f32, OUTPUT_SIZE> {
+    fn first_step(&self, pre0: &SVector<f32, GATES>) -> FirstStep {
         let w = &self.weights;
         let (mut h0, mut c0) = (SVector::zeros(), SVector::zeros());
+        activate(pre0, &mut h0, &mut c0);
+        let pre1 = w.w_ih1 * h0 + w.b1;
         let (mut h1, mut c1) = (SVector::zeros(), SVector::zeros());
-        for p in pre0 {
+        activate(&pre1, &mut h1, &mut c1);
+        FirstStep { h0, c0, h1, c1 }
+    }
+
+    /// Continues from the window's first step over the remaining pre-projected samples
+    /// (oldest first) and returns the normalised output of the last step.
+    #[inline]
+    fn run_from<'a>(
+        &self,
+        first: &FirstStep,
+        rest: impl Iterator<Item = &'a SVector<f32, GATES>>,
+    ) -> SVector<f32, OUTPUT_SIZE> {
+        let w = &self.weights;
+        let FirstStep {
+            mut h0,
+            mut c0,
+            mut h1,
+            mut c1,
+        } = *first;
+        for p in rest {
             cell(p, &w.w_hh0, &mut h0, &mut c0);
             let pre1 = w.w_ih1 * h0 + w.b1;
             cell(&pre1, &w.w_hh1, &mut h1, &mut c1);
         }
         w.fc_w * h1 + w.fc_b
+    }
+
+    /// Runs the network from a zero state over pre-projected layer-0 inputs (oldest first)
+    /// and returns the normalised output of the last step (zeros for no input).
+    fn run_projected(&self, pre0: &[SVector<f32, GATES>]) -> SVector<f32, OUTPUT_SIZE> {
+        match pre0.split_first() {
+            Some((first, rest)) => self.run_from(&self.first_step(first), rest.iter()),
+            None => self.weights.fc_b,
+        }
     }
 
     /// Network output (normalised units) for a sequence of normalised inputs, oldest first,
@@ -483,7 +563,7 @@ impl LstmModel {
         seq: &[SVector<f32, INPUT_SIZE>],
     ) -> SVector<f32, OUTPUT_SIZE> {
         let pre: Vec<_> = seq.iter().map(|x| self.project_input(x)).collect();
-        self.run_projected(pre.iter())
+        self.run_projected(&pre)
     }
 
     /// De-normalised output `y_n · std + mean` [m/s].
@@ -501,6 +581,15 @@ impl LstmModel {
     }
 }
 
+/// Both layers' (h, c) after one step from the zero state.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct FirstStep {
+    h0: SVector<f32, HIDDEN_SIZE>,
+    c0: SVector<f32, HIDDEN_SIZE>,
+    h1: SVector<f32, HIDDEN_SIZE>,
+    c1: SVector<f32, HIDDEN_SIZE>,
+}
+
 /// Live LSTM airflow source: keeps the last `seq_len` samples (as layer-0 projections) and
 /// evaluates the window from a zero state at every step (see the module docs). No heap
 /// allocation per step.
@@ -508,6 +597,8 @@ impl LstmModel {
 pub struct LstmAirflow {
     model: LstmModel,
     ring: [SVector<f32, GATES>; MAX_SEQ_LEN],
+    /// Both layers' state after each sample's first step from zero ([`LstmModel::first_step`]).
+    first: [FirstStep; MAX_SEQ_LEN],
     head: usize,
     len: usize,
 }
@@ -518,6 +609,7 @@ impl LstmAirflow {
         LstmAirflow {
             model,
             ring: [SVector::zeros(); MAX_SEQ_LEN],
+            first: [FirstStep::default(); MAX_SEQ_LEN],
             head: 0,
             len: 0,
         }
@@ -560,18 +652,55 @@ impl LstmAirflow {
             }
         };
         let n = self.model.seq_len;
-        self.ring[self.head] = self.model.project_input(&x_n);
+        let pre0 = self.model.project_input(&x_n);
+        self.first[self.head] = self.model.first_step(&pre0);
+        self.ring[self.head] = pre0;
         self.head = (self.head + 1) % n;
         self.len = (self.len + 1).min(n);
         if self.len < n {
             return Ok(None);
         }
         // Oldest sample sits at `head` once the ring is full.
-        let (newer, older) = self.ring[..n].split_at(self.head);
-        let y_n = self.model.run_projected(older.iter().chain(newer.iter()));
+        let oldest = self.head;
+        let (newer, older) = self.ring[..n].split_at(oldest);
+        let y_n = self
+            .model
+            .run_from(&self.first[oldest], older[1..].iter().chain(newer.iter()));
         Ok(Some(AirflowMeasurement {
             v_air_b: self.model.denormalise_output(&y_n),
             sigma: Some(self.model.sigma_v_air_b),
         }))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn branch_free_exp_sigmoid_and_tanh_match_the_library() {
+        let (mut worst_exp, mut worst_sig, mut worst_tanh) = (0.0f64, 0.0f64, 0.0f64);
+        let mut x = -87.0f32;
+        while x <= 87.0 {
+            let want = f64::from(x).exp();
+            let got = f64::from(exp_f32(x));
+            worst_exp = worst_exp.max(((got - want) / want).abs());
+            let s = 1.0 / (1.0 + (-f64::from(x)).exp());
+            worst_sig = worst_sig.max((f64::from(sigmoid(x)) - s).abs());
+            let t = f64::from(x).tanh();
+            worst_tanh = worst_tanh.max((f64::from(2.0 * sigmoid(2.0 * x) - 1.0) - t).abs());
+            x += 0.00731;
+        }
+        // f32 itself resolves 6e-8 relative; the library's expf is within ~1 ulp.
+        assert!(worst_exp < 3e-7, "exp relative error {worst_exp:e}");
+        assert!(worst_sig < 2e-7, "sigmoid error {worst_sig:e}");
+        assert!(worst_tanh < 3e-7, "tanh error {worst_tanh:e}");
+        // Saturation beyond the clamp, no NaN or infinity.
+        for v in [-1e30f32, -200.0, 200.0, 1e30] {
+            let s = sigmoid(v);
+            assert!(s.is_finite() && (0.0..=1.0).contains(&s), "{v}: {s}");
+        }
+        assert_eq!(sigmoid(200.0), 1.0);
+        assert!(sigmoid(-200.0) < 1e-37);
     }
 }

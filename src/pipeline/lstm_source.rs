@@ -174,7 +174,15 @@ pub fn pipeline_for(cfg: &Config, offsets: &[[f64; 2]]) -> Result<Pipeline, Pipe
             .as_ref()
             .ok_or(PipelineError::NoLstmModel)?;
         let model = LstmModel::load(path)?;
+        let sigma = model.sigma_v_air_b;
         p.set_lstm(cfg, model)?;
+        tracing::info!(
+            model = %path.display(),
+            sigma_x = sigma[0],
+            sigma_y = sigma[1],
+            sigma_z = sigma[2],
+            "airflow measurement: LSTM (whisker model while its inputs are incomplete)"
+        );
     }
     Ok(p)
 }
