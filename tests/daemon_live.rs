@@ -82,6 +82,13 @@ fn fly(profile: ProfileKind, source: WhiskerSource, tag: &str) -> Outcome {
         reports.push(r);
     }
     let records = replay::read_files(&summary.recording).unwrap();
+    // Record stamps never decrease (as in the tlogs ground stations write).
+    for w in records.windows(2) {
+        assert!(
+            w[0].timestamp_us <= w[1].timestamp_us,
+            "record stamps go back"
+        );
+    }
     let replayed = replay::run_records(&cfg, &[[0.0; 2]; 4], &records).unwrap();
     let latency = replay::whisker_latency(&records, cfg.daemon.component_id);
     let _ = std::fs::remove_dir_all(&dir);

@@ -5,7 +5,8 @@
 //! (`tests/gcs/test_live.py`, the project XML compiled by pymavlink's mavgen) and checks
 //! WIND_COV, WIND, DEBUG_VECT and AIRFLOW_ESTIMATE and their source ids, and the estimates
 //! against the simulator's truth, which this side takes from the daemon's recording once
-//! the flight is over and hands to the script as JSON.
+//! the flight is over and hands to the script as JSON; the script also reads that
+//! recording (record counts by message as whiskerd's reader counts them).
 //!
 //! Needs `python3` with `pymavlink` and `pytest`; see `tests/gcs/pytest.rs` for what
 //! happens without them (a skip locally, a failure in CI).
@@ -67,7 +68,7 @@ fn pymavlink_decodes_a_live_daemon() {
         ],
     );
     if !wait_ready(&mut child, &ready) {
-        pytest::finish(child, script, 5);
+        pytest::finish(child, script, 6);
         panic!("pytest ended before listening");
     }
 
@@ -111,6 +112,11 @@ fn pymavlink_decodes_a_live_daemon() {
         .find(|t| sim_s(t) >= 7.0)
         .map(|t| t.t_us)
         .unwrap();
+    let mut recorded_counts = std::collections::BTreeMap::<&str, u64>::new();
+    for r in &records {
+        use mavlink_core::Message;
+        *recorded_counts.entry(r.message.message_name()).or_default() += 1;
+    }
     let v = |x: &nalgebra::Vector3<f64>| [x.x, x.y, x.z];
     let rows: Vec<_> = truth
         .iter()
@@ -138,6 +144,8 @@ fn pymavlink_decodes_a_live_daemon() {
         // vertical axis carries the issue-7 model errors and is not checked here).
         "tolerances": {"wind_xy_mean": 0.6, "drag_xy_mean": 0.45, "touch_xy_max": 1.0},
         "truth": rows,
+        "recording": summary.recording,
+        "recorded_counts": recorded_counts,
     });
     let tmp = dir.join("truth.json.tmp");
     std::fs::write(&tmp, serde_json::to_vec(&doc).unwrap()).unwrap();
@@ -147,7 +155,7 @@ fn pymavlink_decodes_a_live_daemon() {
         eprint!("{}", replay::format_latency(&l));
     }
     let errors = dir.join("truth.json.errors.json");
-    let result = std::panic::catch_unwind(|| pytest::finish(child, script, 5));
+    let result = std::panic::catch_unwind(|| pytest::finish(child, script, 6));
     if let Ok(e) = std::fs::read_to_string(&errors) {
         eprintln!("estimate errors by window (test_live.py): {e}");
     }

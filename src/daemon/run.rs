@@ -13,6 +13,11 @@
 //! bit for bit. The arrival timeline also advances, without an input, at each HEARTBEAT the
 //! daemon sends (recorded as a sent frame), never on an unrecorded timer.
 //!
+//! Stamps never decrease in recording order (as in the `.tlog`s QGroundControl and
+//! MAVProxy write): the link task stamps frames when it reads them and the sampler's
+//! cycles are stamped when the loop takes them, so a frame handed over after a later
+//! stamped cycle gets that cycle's stamp (a few µs later than its own).
+//!
 //! Time: the daemon clock ([`DaemonClock`]) is a monotonic `Instant` epoch plus the UNIX
 //! time read once at that epoch; every stamp is `epoch_unix_us + (now − epoch)`, so stamps
 //! never step back when NTP adjusts the wall clock.
@@ -262,9 +267,16 @@ struct Core {
     whisker_cycles: u64,
     last_report: Option<Report>,
     last_truth: Option<d::WHISKER_SIM_TRUTH_DATA>,
+    last_stamp: u64,
 }
 
 impl Core {
+    /// `ts`, or the last stamp handed out if that is later (stamps never decrease).
+    fn stamp(&mut self, ts: u64) -> u64 {
+        self.last_stamp = self.last_stamp.max(ts);
+        self.last_stamp
+    }
+
     fn record_raw(&mut self, ts: u64, raw: &[u8]) {
         if let Some(w) = self.recorder.as_mut() {
             if let Err(e) = w.write_raw(ts, raw) {
@@ -294,7 +306,7 @@ impl Core {
     /// A whisker sampling cycle: one WHISKER_RAW per sensor from our own component.
     fn whisker_cycle(&mut self, clock: &DaemonClock, system_id: u8, ev: &WhiskerEvent) {
         self.whisker_cycles += 1;
-        let ts = clock.now_us();
+        let ts = self.stamp(clock.now_us());
         let t_sample = clock.at(ev.t_mid);
         for s in &ev.sensors {
             let msg = MavMessage::WHISKER_RAW(whisker_raw(s, t_sample));
@@ -318,12 +330,12 @@ impl Core {
     fn link_frame(&mut self, clock: &DaemonClock, ev: LinkEvent) {
         match ev {
             LinkEvent::Received(rec) => {
-                let ts = clock.at_link_us(rec.t_us);
+                let ts = self.stamp(clock.at_link_us(rec.t_us));
                 self.record_raw(ts, &rec.raw);
                 self.frame(ts, &rec.header, &rec.msg);
             }
             LinkEvent::Sent(rec) => {
-                let ts = clock.at_link_us(rec.t_us);
+                let ts = self.stamp(clock.at_link_us(rec.t_us));
                 self.record_raw(ts, &rec.raw);
                 if matches!(rec.msg, MavMessage::HEARTBEAT(_)) {
                     self.advance(ts);
@@ -470,6 +482,7 @@ pub async fn run(
         whisker_cycles: 0,
         last_report: None,
         last_truth: None,
+        last_stamp: 0,
     };
 
     let _ = ctx.notifier.ready("estimating");

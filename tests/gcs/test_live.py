@@ -6,8 +6,9 @@ Run by tests/gcs_live.rs, which sets:
 - WHISKERD_LIVE_PORT: the UDP port to listen on (the daemon has `udpout:127.0.0.1:PORT`);
 - WHISKERD_LIVE_READY: a file to create once listening (the flight starts then);
 - WHISKERD_LIVE_TRUTH: a JSON file the Rust side writes after the flight: the daemon's
-  system/component id, the simulated time origin and the truth (WHISKER_SIM_TRUTH of the
-  daemon's recording, on the estimates' timeline) with the check windows.
+  system/component id, the truth (WHISKER_SIM_TRUTH of the daemon's recording, on the
+  estimates' timeline) with the check windows and tolerances, and the daemon's recording
+  of the flight (its path and its record counts by message name as whiskerd reads them).
 
 Conventions checked:
 - WIND (#168): `direction` is where the wind comes FROM, degrees clockwise from north in
@@ -199,7 +200,10 @@ def test_airflow_estimate_against_truth(live):
         for a, b, c in (("n", "n", "n"), ("e", "e", "e"), ("d", "d", "d")):
             x = getattr(e, f"f_ext_{a}")
             y = getattr(e, f"f_drag_{b}") + getattr(e, f"f_touch_{c}")
-            assert x == pytest.approx(y, abs=1e-5), e
+            if math.isnan(y):  # before the filter initialized: NaN throughout
+                assert math.isnan(x), e
+            else:
+                assert x == pytest.approx(y, abs=1e-5), e
         if not (e.health & ok):
             continue
         assert e.airflow_source == d.AIRFLOW_SOURCE_WHISKER_MODEL, e
@@ -239,3 +243,35 @@ def test_airflow_estimate_against_truth(live):
         assert s["touch_xy_max"] < tol["touch_xy_max"], (k, summary)
     assert summary["wind"]["wind_truth"] > 3.0, summary
     assert summary["pull"]["touch_truth"] > 3.4, summary
+
+
+def test_daemon_recording_of_the_flight_decodes(live):
+    """The daemon's own recording of this flight, as mavlogdump.py would read it."""
+    from pymavlink import mavutil
+
+    t = live["truth"]
+    counts = {}
+    last = 0.0
+    for path in t["recording"]:
+        conn = mavutil.mavlink_connection(path, dialect="whisker")
+        while True:
+            m = conn.recv_match()
+            if m is None:
+                break
+            kind = m.get_type()
+            assert kind != "BAD_DATA", m
+            counts[kind] = counts.get(kind, 0) + 1
+            assert m._timestamp >= last - 1e-6
+            last = m._timestamp
+        conn.close()
+    assert counts == t["recorded_counts"]
+    # What the recording must hold: the autopilot's inputs, our whisker readings and
+    # every output.
+    for kind in ("HEARTBEAT", "ODOMETRY", "HIGHRES_IMU", "SERVO_OUTPUT_RAW", "WHISKER_RAW",
+                 "COMMAND_LONG", "COMMAND_ACK", "WIND_COV", "WIND", "DEBUG_VECT",
+                 "AIRFLOW_ESTIMATE", "WHISKER_SIM_TRUTH"):
+        assert counts.get(kind, 0) > 0, (kind, counts)
+    # Everything the ground station got was recorded (the GCS link may still have been
+    # starting when the first estimates went out, never the other way round).
+    for kind in ("WIND_COV", "WIND", "DEBUG_VECT", "AIRFLOW_ESTIMATE"):
+        assert counts[kind] >= len(of(live, kind)), kind
