@@ -43,6 +43,8 @@ struct Outcome {
     replayed: ReplayRun,
     mock_system_id: u8,
     latency: Option<replay::Latency>,
+    /// The output of `whiskerd replay` on the recording.
+    replay_text: String,
     /// Reorder window and output period of the configuration [µs].
     window_us: u64,
     period_us: u64,
@@ -91,6 +93,17 @@ fn fly(profile: ProfileKind, source: WhiskerSource, tag: &str) -> Outcome {
     }
     let replayed = replay::run_records(&cfg, &[[0.0; 2]; 4], &records).unwrap();
     let latency = replay::whisker_latency(&records, cfg.daemon.component_id);
+    // What `whiskerd replay` prints for this recording of a live run.
+    let replay_text = replay::command(
+        &cfg,
+        &[[0.0; 2]; 4],
+        &summary.recording,
+        &replay::ReplayOptions {
+            out: Some(dir.join("replay.tlog")),
+            ..Default::default()
+        },
+    )
+    .unwrap();
     let _ = std::fs::remove_dir_all(&dir);
     Outcome {
         reports,
@@ -99,6 +112,7 @@ fn fly(profile: ProfileKind, source: WhiskerSource, tag: &str) -> Outcome {
         replayed,
         mock_system_id,
         latency,
+        replay_text,
         window_us: (cfg.daemon.reorder_window_ms * 1e3) as u64,
         period_us: (1e6 / cfg.daemon.output_rate_hz) as u64,
     }
@@ -289,6 +303,11 @@ fn check(o: &Outcome) {
     assert!(l.min_us + 5_000 >= w, "{l:?}");
     assert!(l.p50_us >= w && l.p50_us <= w + p, "{l:?}");
     assert!(l.p99_us <= w + p + 30_000, "{l:?}");
+    assert!(
+        o.replay_text.contains(&replay::format_latency(&l)),
+        "`whiskerd replay` does not print the latency:\n{}",
+        o.replay_text
+    );
 
     // Replay reproduces every AIRFLOW_ESTIMATE the daemon published, exactly.
     let recorded = &o.replayed.recorded_estimates;
