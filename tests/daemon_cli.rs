@@ -1,6 +1,8 @@
 //! `whiskerd run --config FILE` as a process (issue 5, "Running it"): against the mock
-//! autopilot (PX4 profile, whisker bridge) over UDP loopback, stopped with SIGTERM as
-//! systemd stops it. The process exits with success, reports its summary, and its
+//! autopilot (PX4 profile, whisker bridge) over UDP loopback, under a stand-in for systemd
+//! (`NOTIFY_SOCKET`, `WATCHDOG_USEC`), stopped with SIGTERM as systemd stops it. It
+//! notifies READY=1, WATCHDOG=1 at half the watchdog period and STOPPING=1, in that order.
+//! The process exits with success, reports its summary, and its
 //! recording is complete: it reads back clean, and every message the autopilot received
 //! from the daemon (HEARTBEAT, stream requests, every AIRFLOW_ESTIMATE up to the signal)
 //! is in it, as is the autopilot's traffic up to the end.
@@ -31,11 +33,37 @@ fn run_command_stops_on_sigterm_with_a_complete_recording() {
     let cfg_path = dir.join("whiskerd.toml");
     std::fs::write(&cfg_path, toml::to_string(&config).unwrap()).unwrap();
 
+    // systemd's side of sd_notify: a datagram socket, WATCHDOG_USEC = 1 s.
+    let notify_path = dir.join("notify.sock");
+    let notify = std::os::unix::net::UnixDatagram::bind(&notify_path).unwrap();
+    notify
+        .set_read_timeout(Some(Duration::from_millis(100)))
+        .unwrap();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let listener = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            let mut got: Vec<(Instant, String)> = Vec::new();
+            let mut buf = [0u8; 512];
+            while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                if let Ok(n) = notify.recv(&mut buf) {
+                    got.push((
+                        Instant::now(),
+                        String::from_utf8_lossy(&buf[..n]).into_owned(),
+                    ));
+                }
+            }
+            got
+        })
+    };
     let mut child = Command::new(env!("CARGO_BIN_EXE_whiskerd"))
         .arg("run")
         .arg("--config")
         .arg(&cfg_path)
         .env("RUST_LOG", "warn")
+        .env("NOTIFY_SOCKET", &notify_path)
+        .env("WATCHDOG_USEC", "1000000")
+        .env_remove("WATCHDOG_PID")
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
@@ -82,6 +110,32 @@ fn run_command_stops_on_sigterm_with_a_complete_recording() {
     };
     assert!(status.success(), "exit {status:?}\n{stderr}");
     assert!(stderr.contains("whiskerd: "), "no summary:\n{stderr}");
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let notes = listener.join().unwrap();
+    let texts: Vec<&str> = notes.iter().map(|(_, t)| t.as_str()).collect();
+    assert!(
+        texts.first().is_some_and(|t| t.starts_with("READY=1")),
+        "{texts:?}"
+    );
+    assert_eq!(texts.last(), Some(&"STOPPING=1"), "{texts:?}");
+    assert_eq!(texts.iter().filter(|t| t.starts_with("READY=1")).count(), 1);
+    // WATCHDOG=1 every 0.5 s (the daemon checks every 250 ms): never a gap of 1 s, the
+    // watchdog timeout after which systemd would kill it.
+    let dogs: Vec<Instant> = notes
+        .iter()
+        .filter(|(_, t)| t == "WATCHDOG=1")
+        .map(|(at, _)| *at)
+        .collect();
+    let run_s = (t_term - notes[0].0).as_secs_f64();
+    assert!(
+        dogs.len() as f64 >= 2.0 * run_s - 2.0,
+        "{} WATCHDOG=1 in {run_s:.1} s",
+        dogs.len()
+    );
+    for w in dogs.windows(2) {
+        let gap = (w[1] - w[0]).as_secs_f64();
+        assert!((0.4..1.0).contains(&gap), "watchdog gap {gap} s");
+    }
 
     // The recording: one segment, clean.
     let files: Vec<PathBuf> = std::fs::read_dir(dir.join("rec"))
