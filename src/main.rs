@@ -31,10 +31,12 @@ fn main() -> anyhow::Result<()> {
         Some("replay") => replay_cmd(&args[2..]),
         Some("train") => train_cmd(&args[2..]),
         Some("ablate") => ablate_cmd(&args[2..]),
+        Some("sysid") => sysid_cmd(&args[2..]),
         _ => anyhow::bail!(
             "usage: whiskerd run --config FILE | replay FILE.tlog... [--config FILE] [--out FILE] [--csv FILE] [--window S] [--compare-lstm MODEL]\n       \
              | train FILE.tlog... --out MODEL.safetensors [--val FILE.tlog...] [--config FILE] [--epochs N] [--lr X] [--seq N] [--batch N] [--seed S]\n       \
              | ablate FILE.tlog... [--config FILE] [--no-ground-offsets]\n       \
+             | sysid drag|whiskers|thrust FILE.tlog... [--config FILE] [--write-config OUT] [--thrust-scale S]\n       \
              | export FILE.tlog --csv DIR | check-config FILE | sensors --config FILE | calibrate --config FILE [--out FILE]"
         ),
     }
@@ -254,6 +256,46 @@ fn ablate_cmd(args: &[String]) -> anyhow::Result<()> {
         "{}",
         whiskerd::replay::ablation::command(&cfg, &offsets, &files, &opts)?
     );
+    Ok(())
+}
+
+/// `whiskerd sysid drag|whiskers|thrust FILE.tlog... [--config FILE] [--write-config OUT]
+/// [--thrust-scale S]`: identification on recordings, one flight per file.
+fn sysid_cmd(args: &[String]) -> anyhow::Result<()> {
+    const USAGE: &str = "usage: whiskerd sysid drag|whiskers|thrust FILE.tlog... [--config FILE] [--write-config OUT] [--thrust-scale S]";
+    init_logging();
+    let kind: whiskerd::sysid::command::SysidKind = args
+        .first()
+        .context(USAGE)?
+        .parse()
+        .map_err(|e: String| anyhow::anyhow!("{e}\n{USAGE}"))?;
+    let mut files = Vec::new();
+    let mut config = std::path::PathBuf::from(DEFAULT_CONFIG);
+    let mut opts = whiskerd::sysid::command::SysidOptions::default();
+    let mut it = args[1..].iter();
+    while let Some(a) = it.next() {
+        let mut value = || it.next().with_context(|| format!("{a} needs a value"));
+        match a.as_str() {
+            "--config" => config = value()?.into(),
+            "--write-config" => opts.write_config = Some(value()?.into()),
+            "--thrust-scale" => {
+                let v = value()?;
+                let s: f64 = v
+                    .parse()
+                    .ok()
+                    .filter(|s: &f64| s.is_finite() && *s > 0.0)
+                    .with_context(|| format!("--thrust-scale {v}: not a positive number"))?;
+                opts.thrust_scale = Some(s);
+            }
+            f if f.starts_with("--") => anyhow::bail!("sysid: unknown option {f}\n{USAGE}"),
+            f => files.push(std::path::PathBuf::from(f)),
+        }
+    }
+    anyhow::ensure!(!files.is_empty(), USAGE);
+    let cfg = whiskerd::config::Config::load(&config)?;
+    let offsets = whiskerd::sensor::cli::load_offsets(&cfg, &config)?;
+    let (_, text) = whiskerd::sysid::command::run(kind, &cfg, &config, &offsets, &files, &opts)?;
+    print!("{text}");
     Ok(())
 }
 

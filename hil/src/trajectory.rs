@@ -132,6 +132,19 @@ pub struct CircleSpec {
     pub clockwise: bool,
     /// Altitude [m]; default the trajectory's.
     pub altitude: Option<f64>,
+    /// Vertical oscillation ("heave") about the altitude while circling [m amplitude];
+    /// default 0 (constant altitude, the paper's drag identification flight). A heave
+    /// varies the thrust at constant speed, which separates rotor drag (∝ thrust) from
+    /// the isotropic μ1 term in `whiskerd sysid drag`.
+    #[serde(default)]
+    pub heave_amplitude: f64,
+    /// Period of the heave [s]; default 4.
+    #[serde(default = "default_heave_period")]
+    pub heave_period: f64,
+}
+
+fn default_heave_period() -> f64 {
+    4.0
 }
 
 /// `kind = "line"`.
@@ -237,6 +250,10 @@ impl TrajectoryConfig {
                 Execution::Circle(c) => {
                     check_finite(k("center"), &c.center)?;
                     check_pos(k("radius"), c.radius)?;
+                    check_pos(k("heave_period"), c.heave_period)?;
+                    if !(c.heave_amplitude.is_finite() && c.heave_amplitude >= 0.0) {
+                        return bad(k("heave_amplitude"), "must be finite and >= 0");
+                    }
                     if c.speeds.is_empty() {
                         return bad(k("speeds"), "at least one speed is required");
                     }
@@ -451,6 +468,10 @@ struct CircleRun {
     idx: usize,
     ramp: Option<(f64, f64, f64)>, // (v0, v1, elapsed)
     held: f64,                     // time (or distance) held at idx
+    /// Heave amplitude [m] and angular frequency [rad/s].
+    heave: (f64, f64),
+    /// Time since the execution began [s].
+    t: f64,
 }
 
 impl CircleRun {
@@ -462,10 +483,18 @@ impl CircleRun {
         let phi = self.phi0 + self.sign * self.s / self.radius;
         let radial = Vector3::new(phi.cos(), phi.sin(), 0.0);
         let tangent = Vector3::new(-phi.sin(), phi.cos(), 0.0) * self.sign;
+        // Heave: altitude + A sin(w t), i.e. NED z − A sin(w t); it fades in and out
+        // with the speed ramps only through being zero at t = 0 (A sin starts at 0).
+        let (amp, w) = self.heave;
+        let up = Vector3::new(0.0, 0.0, -1.0);
+        let (sn, cs) = (w * self.t).sin_cos();
+        let heave_p = up * (amp * sn);
+        let heave_v = up * (amp * w * cs);
+        let heave_a = up * (-amp * w * w * sn);
         Reference {
-            p_w: self.center + radial * self.radius,
-            v_w: tangent * self.v,
-            a_w: tangent * self.a - radial * (self.v * self.v / self.radius),
+            p_w: self.center + radial * self.radius + heave_p,
+            v_w: tangent * self.v + heave_v,
+            a_w: tangent * self.a - radial * (self.v * self.v / self.radius) + heave_a,
             yaw,
             yaw_rate: 0.0,
         }
@@ -475,6 +504,7 @@ impl CircleRun {
     fn step(&mut self, dt: f64) -> bool {
         use std::f64::consts::PI;
         let v_prev = self.v;
+        self.t += dt;
         if self.ramp.is_none() {
             let target = self.speeds.get(self.idx).copied().unwrap_or(0.0);
             if (target - self.v).abs() > 1e-12 {
@@ -498,7 +528,11 @@ impl CircleRun {
         } else {
             self.a = 0.0;
             if self.idx >= self.speeds.len() {
-                return true;
+                // Stopped; with a heave, finish at its next zero crossing (no jump in the
+                // reference to the next segment).
+                let (amp, w) = self.heave;
+                let period = 2.0 * PI / w;
+                return amp == 0.0 || (self.t % period) < dt || (self.t % (0.5 * period)) < dt;
             }
             self.held += match (self.laps, self.duration) {
                 (Some(_), _) => self.v * dt,
@@ -776,6 +810,11 @@ impl TrajectoryGenerator {
                     idx: 0,
                     ramp: None,
                     held: 0.0,
+                    heave: (
+                        c.heave_amplitude,
+                        2.0 * std::f64::consts::PI / c.heave_period,
+                    ),
+                    t: 0.0,
                 }))
             }
             Execution::Line(l) => {
@@ -950,6 +989,8 @@ mod tests {
                 start_angle_deg: 0.0,
                 clockwise: true,
                 altitude: None,
+                heave_amplitude: 0.0,
+                heave_period: 4.0,
             }),
         ]);
         cfg.validate().unwrap();

@@ -171,13 +171,29 @@ struct Obs {
     alt: f64,
 }
 
-fn observations(flights: &[Flight], cfg: &Config, opt: &DragOptions) -> Vec<Obs> {
+/// The observations; with `beta` (μ1, μ2[, k]) of a previous fit, the thrust includes the
+/// vertical aerodynamic force that model predicts (the paper's formula neglects it; it
+/// matters when the flight has vertical speed, and for the vertical part of rotor drag on a
+/// tilted airframe).
+fn observations(
+    flights: &[Flight],
+    cfg: &Config,
+    opt: &DragOptions,
+    beta: Option<&[f64]>,
+) -> Vec<Obs> {
     let m = cfg.vehicle.mass;
     let g = cfg.vehicle.gravity;
     let mut out = Vec::new();
     for fl in flights {
+        // With the vertical acceleration in the thrust, heaving flight is usable too (it
+        // varies the thrust at constant speed, which separates rotor drag from μ1).
         let mask = segment_mask(fl, opt.min_segment, |s| {
-            super::is_level_cruise(s) && s.v_w.xy().norm() > opt.min_speed
+            let cruise = if opt.vertical_acceleration {
+                super::is_cruise(s)
+            } else {
+                super::is_level_cruise(s)
+            };
+            cruise && s.v_w.xy().norm() > opt.min_speed
         });
         let mut t_last = f64::NEG_INFINITY;
         for (s, keep) in fl.samples.iter().zip(mask) {
@@ -191,12 +207,24 @@ fn observations(flights: &[Flight], cfg: &Config, opt: &DragOptions) -> Vec<Obs>
             } else {
                 0.0
             };
-            let thrust = m * (g - az) / (roll.cos() * pitch.cos());
+            let tilt = roll.cos() * pitch.cos();
+            let v_b = s.q_wb.inverse_transform_vector(&s.v_w);
+            let speed = v_b.norm();
+            let mut thrust = m * (g - az) / tilt;
+            if let Some(b) = beta {
+                // Still air: the relative airflow is −v. Two fixed-point passes (the rotor
+                // drag depends on the thrust itself).
+                for _ in 0..2 {
+                    let f_iso_b = -v_b * (b[0] + b[1] * speed);
+                    let k = b.get(2).copied().unwrap_or(0.0);
+                    let f_rd_b = -Vector3::new(v_b.x, v_b.y, 0.0) * (k * thrust);
+                    let f_aero_z_w = s.q_wb.transform_vector(&(f_iso_b + f_rd_b)).z;
+                    thrust = (m * (g - az) + f_aero_z_w) / tilt;
+                }
+            }
             let a_b = s.q_wb.inverse_transform_vector(&s.a_w);
             let g_b = s.q_wb.inverse_transform_vector(&Vector3::new(0.0, 0.0, g));
             let f_aero_b = m * a_b - Vector3::new(0.0, 0.0, -thrust) - m * g_b;
-            let v_b = s.q_wb.inverse_transform_vector(&s.v_w);
-            let speed = v_b.norm();
             let e_v = v_b / speed;
             out.push(Obs {
                 speed,
@@ -218,38 +246,55 @@ pub fn identify(
     cfg: &Config,
     opt: &DragOptions,
 ) -> Result<DragResult, SysidError> {
-    let obs = observations(flights, cfg, opt);
-    let n = obs.len();
-    if n < 10 {
-        return Err(SysidError::TooFewSamples {
-            what: "drag",
-            have: n,
-            need: 10,
-        });
-    }
-    let y = DVector::from_iterator(n, obs.iter().map(|o| o.drag));
-    let x2 = DMatrix::from_fn(n, 2, |i, j| {
-        if j == 0 {
-            obs[i].speed
-        } else {
-            obs[i].speed.powi(2)
+    // The paper's thrust formula first; then refits with the thrust corrected by the
+    // vertical aerodynamic force of the previous fit (converges in a few passes: the
+    // correction is second order in the drag).
+    let mut obs = observations(flights, cfg, opt, None);
+    let (mut iso, mut rot, mut f_statistic, mut prefers_rotor_drag);
+    let mut pass = 0;
+    loop {
+        let n = obs.len();
+        if n < 10 {
+            return Err(SysidError::TooFewSamples {
+                what: "drag",
+                have: n,
+                need: 10,
+            });
         }
-    });
-    let iso = least_squares("drag (isotropic)", &x2, &y)?;
-    let x3 = DMatrix::from_fn(n, 3, |i, j| match j {
-        0 => obs[i].speed,
-        1 => obs[i].speed.powi(2),
-        _ => obs[i].rotor_reg,
-    });
-    let rot = least_squares("drag (isotropic + rotor)", &x3, &y).ok();
-    let f_statistic = rot
-        .as_ref()
-        .map(|r| (iso.sse - r.sse) / (r.sse / (n - 3) as f64))
-        .unwrap_or(0.0);
-    // F(1, n−3) 1 % critical value ≈ 6.63 for large n.
-    let prefers_rotor_drag = rot
-        .as_ref()
-        .is_some_and(|r| f_statistic > 6.63 && r.aic < iso.aic);
+        let y = DVector::from_iterator(n, obs.iter().map(|o| o.drag));
+        let x2 = DMatrix::from_fn(n, 2, |i, j| {
+            if j == 0 {
+                obs[i].speed
+            } else {
+                obs[i].speed.powi(2)
+            }
+        });
+        iso = least_squares("drag (isotropic)", &x2, &y)?;
+        let x3 = DMatrix::from_fn(n, 3, |i, j| match j {
+            0 => obs[i].speed,
+            1 => obs[i].speed.powi(2),
+            _ => obs[i].rotor_reg,
+        });
+        rot = least_squares("drag (isotropic + rotor)", &x3, &y).ok();
+        f_statistic = rot
+            .as_ref()
+            .map(|r| (iso.sse - r.sse) / (r.sse / (n - 3) as f64))
+            .unwrap_or(0.0);
+        // F(1, n−3) 1 % critical value ≈ 6.63 for large n.
+        prefers_rotor_drag = rot
+            .as_ref()
+            .is_some_and(|r| f_statistic > 6.63 && r.aic < iso.aic);
+        pass += 1;
+        if pass > 4 {
+            break;
+        }
+        let beta = match (&rot, prefers_rotor_drag) {
+            (Some(r), true) => r.beta.clone(),
+            _ => iso.beta.clone(),
+        };
+        obs = observations(flights, cfg, opt, Some(&beta));
+    }
+    let n = obs.len();
 
     let smin = obs.iter().map(|o| o.speed).fold(f64::INFINITY, f64::min);
     let smax = obs.iter().map(|o| o.speed).fold(0.0, f64::max);
@@ -263,7 +308,10 @@ pub fn identify(
     let mut alts: Vec<f64> = obs.iter().map(|o| o.alt).collect();
     alts.sort_by(f64::total_cmp);
     let spread = alts[(0.95 * (n - 1) as f64) as usize] - alts[(0.05 * (n - 1) as f64) as usize];
-    if spread > 0.5 {
+    // With the vertical acceleration in the thrust formula a planned heave is fine; beyond
+    // ±0.75 m, ground effect and altitude-dependent wind make the flight suspect.
+    let max_spread = if opt.vertical_acceleration { 1.5 } else { 0.5 };
+    if spread > max_spread {
         warnings.push(DragWarning::AltitudeNotHeld { spread });
     }
     // Wind: the residual of the best model varies once per revolution with the course.

@@ -9,7 +9,9 @@
 //! in-process, or a recording once decoded — so a real and a simulated flight are handled
 //! the same way.
 
+pub mod command;
 pub mod drag;
+pub mod recording;
 pub mod thrust;
 pub mod whiskers;
 
@@ -54,6 +56,14 @@ pub enum SysidError {
         index: usize,
         /// Its time.
         t: f64,
+    },
+    /// A recording could not be read.
+    #[error("{file}: {message}")]
+    Recording {
+        /// The file.
+        file: PathBuf,
+        /// What went wrong.
+        message: String,
     },
     /// The config file could not be read or written.
     #[error("{file}: {message}")]
@@ -239,6 +249,13 @@ pub fn is_level_cruise(s: &Sample) -> bool {
     airborne && s.v_w.xy().norm() > 0.5 && s.v_w.z.abs() < 0.2 && s.a_w.z.abs() < 0.5
 }
 
+/// Flight at speed, level or heaving (vertical speed and acceleration bounded, so that
+/// take-off, landing and climbs between segments are excluded).
+pub fn is_cruise(s: &Sample) -> bool {
+    let airborne = s.throttle[..s.n_rotors].iter().sum::<f64>() / s.n_rotors.max(1) as f64 > 0.1;
+    airborne && s.v_w.xy().norm() > 0.5 && s.v_w.z.abs() < 1.0 && s.a_w.z.abs() < 3.0
+}
+
 /// An ordinary least-squares fit `y ≈ X β` with its statistics.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LsFit {
@@ -309,17 +326,25 @@ pub fn least_squares(
     })
 }
 
+/// Identified values to write into a vehicle config ([`write_config`]).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ConfigUpdate {
+    /// `[drag] mu1, mu2`.
+    pub drag: Option<(f64, f64)>,
+    /// `[drag] rotor_drag_coeff` (0 when the data prefer the isotropic model).
+    pub rotor_drag: Option<f64>,
+    /// `coeff` of the `[[whiskers]]` with that `id`.
+    pub whisker_coeffs: Vec<(u8, f64)>,
+    /// `wash_coeff` (propeller wash κ_i) of the `[[whiskers]]` with that `id`.
+    pub whisker_wash: Vec<(u8, f64)>,
+    /// Multiplies every `[[rotors]] thrust_max` (real thrust = scale × configured curve).
+    pub thrust_scale: Option<f64>,
+}
+
 /// Writes identified values into a vehicle config, keeping its comments and layout
 /// (`toml_edit`), then checks that the result still parses and validates.
-///
-/// `drag` sets `[drag] mu1, mu2`; `whisker_coeffs` sets `coeff` of the `[[whiskers]]` with
-/// that `id`. Returns the new text (also written to `out`).
-pub fn write_config(
-    input: &Path,
-    out: &Path,
-    drag: Option<(f64, f64)>,
-    whisker_coeffs: &[(u8, f64)],
-) -> Result<String, SysidError> {
+/// Returns the new text (also written to `out`).
+pub fn write_config(input: &Path, out: &Path, update: &ConfigUpdate) -> Result<String, SysidError> {
     let cfg_err = |file: &Path, message: String| SysidError::Config {
         file: file.to_path_buf(),
         message,
@@ -328,14 +353,29 @@ pub fn write_config(
     let mut doc: toml_edit::DocumentMut = text
         .parse()
         .map_err(|e: toml_edit::TomlError| cfg_err(input, e.to_string()))?;
-    if let Some((mu1, mu2)) = drag {
+    if update.drag.is_some() || update.rotor_drag.is_some() {
         let d = doc["drag"]
             .as_table_like_mut()
             .ok_or_else(|| cfg_err(input, "no [drag] table".into()))?;
-        set_keep_decor(d, "mu1", mu1);
-        set_keep_decor(d, "mu2", mu2);
+        if let Some((mu1, mu2)) = update.drag {
+            set_keep_decor(d, "mu1", mu1);
+            set_keep_decor(d, "mu2", mu2);
+        }
+        if let Some(k) = update.rotor_drag {
+            set_keep_decor(d, "rotor_drag_coeff", k);
+        }
     }
-    for &(id, c) in whisker_coeffs {
+    let whisker_keys = update
+        .whisker_coeffs
+        .iter()
+        .map(|&(id, c)| (id, "coeff", c))
+        .chain(
+            update
+                .whisker_wash
+                .iter()
+                .map(|&(id, k)| (id, "wash_coeff", k)),
+        );
+    for (id, key, x) in whisker_keys {
         let arr = doc["whiskers"]
             .as_array_of_tables_mut()
             .ok_or_else(|| cfg_err(input, "no [[whiskers]]".into()))?;
@@ -343,7 +383,19 @@ pub fn write_config(
             .iter_mut()
             .find(|t| t.get("id").and_then(|v| v.as_integer()) == Some(id as i64))
             .ok_or_else(|| cfg_err(input, format!("no [[whiskers]] with id = {id}")))?;
-        set_keep_decor(w, "coeff", c);
+        set_keep_decor(w, key, x);
+    }
+    if let Some(scale) = update.thrust_scale {
+        let arr = doc["rotors"]
+            .as_array_of_tables_mut()
+            .ok_or_else(|| cfg_err(input, "no [[rotors]]".into()))?;
+        for (i, r) in arr.iter_mut().enumerate() {
+            let t = r
+                .get("thrust_max")
+                .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
+                .ok_or_else(|| cfg_err(input, format!("rotors[{i}]: no thrust_max")))?;
+            set_keep_decor(r, "thrust_max", t * scale);
+        }
     }
     let new = doc.to_string();
     crate::config::Config::from_toml_str(&new, out).map_err(|e| cfg_err(out, e.to_string()))?;
@@ -374,13 +426,25 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("config/hexarotor.toml");
         let out = dir.join("identified.toml");
-        let text = write_config(&src, &out, Some((0.2634, 0.0512)), &[(1, 0.01843)]).unwrap();
+        let update = ConfigUpdate {
+            drag: Some((0.2634, 0.0512)),
+            rotor_drag: Some(0.0123),
+            whisker_coeffs: vec![(1, 0.01843)],
+            whisker_wash: vec![(1, 0.3)],
+            thrust_scale: Some(0.9),
+        };
+        let text = write_config(&src, &out, &update).unwrap();
         let cfg = crate::config::Config::load(&out).unwrap();
         assert_eq!(cfg.drag.mu1, 0.2634);
         assert_eq!(cfg.drag.mu2, 0.0512);
+        assert_eq!(cfg.drag.rotor_drag_coeff, 0.0123);
         let w1 = cfg.whiskers.iter().find(|w| w.id == 1).unwrap();
         assert_eq!(w1.coeff, 0.01843);
+        assert_eq!(w1.wash_coeff, 0.3);
         let orig = crate::config::Config::load(&src).unwrap();
+        for (r, o) in cfg.rotors.iter().zip(&orig.rotors) {
+            assert!((r.thrust_max - 0.9 * o.thrust_max).abs() < 1e-6);
+        }
         let w0 = cfg.whiskers.iter().find(|w| w.id == 0).unwrap();
         assert_eq!(w0.coeff, orig.whiskers[0].coeff);
         // Comments survive, including the one trailing the edited value.
@@ -390,7 +454,11 @@ mod tests {
             "{text}"
         );
         // An unknown whisker id is an error naming it.
-        let e = write_config(&src, &out, None, &[(42, 0.1)]).unwrap_err();
+        let bad = ConfigUpdate {
+            whisker_coeffs: vec![(42, 0.1)],
+            ..ConfigUpdate::default()
+        };
+        let e = write_config(&src, &out, &bad).unwrap_err();
         assert!(e.to_string().contains("id = 42"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
     }

@@ -1,0 +1,331 @@
+//! Flights for identification from recordings (`.tlog`, real or simulated alike).
+//!
+//! A recording goes through the daemon's own [`Frontend`] (source filter, the link's
+//! decoder with its clock alignment and unit/frame conversions, whisker cycle grouping),
+//! so the identification sees exactly the inputs the filter sees. The inputs are then
+//! sampled on the odometry timeline at `rate_hz`:
+//!
+//! - pose, velocity and angular rate from the odometry sample;
+//! - throttles from the newest motor outputs no older than `max_motor_age_s`, through the
+//!   configured PWM range of each rotor ([`RotorModel::throttle_from_pwm`]);
+//! - whisker angles θ from the nearest whisker cycle within half a sample period
+//!   (`eq:from_b_to_theta` with the configured magnet polarity), zeroed by the mean θ
+//!   measured on the ground with the motors off before take-off (as the sensor driver's
+//!   offset calibration does). Without such a segment the configured offsets apply, or
+//!   none, and the report says so;
+//! - acceleration by differentiating the velocity ([`Flight::new`]).
+//!
+//! One file is one flight. Samples without fresh odometry or motor outputs are dropped and
+//! counted, never silently.
+
+use super::{Flight, Sample, SysidError, MAX_ROTORS};
+use crate::config::Config;
+use crate::model::{field_to_angles, RotorModel};
+use crate::pipeline::frontend::Frontend;
+use crate::pipeline::{whisker_status, Input, InputKind, WhiskerCycle};
+use crate::record::Record;
+use nalgebra::{Vector2, Vector3};
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+/// How recordings become flights.
+#[derive(Debug, Clone, Copy)]
+pub struct LoadOptions {
+    /// Sample rate [Hz] (odometry samples are decimated to it).
+    pub rate_hz: f64,
+    /// Motor outputs older than this make a sample unusable [s].
+    pub max_motor_age_s: f64,
+    /// Zero θ by the on-ground, motors-off reading before take-off.
+    pub calibrate_on_ground: bool,
+}
+
+impl Default for LoadOptions {
+    fn default() -> Self {
+        Self {
+            rate_hz: 50.0,
+            max_motor_age_s: 0.1,
+            calibrate_on_ground: true,
+        }
+    }
+}
+
+/// Where the whisker zero came from.
+#[derive(Debug, Clone, PartialEq)]
+pub enum WhiskerZero {
+    /// Mean θ of `cycles` on-ground cycles before take-off, per sensor (config order).
+    OnGround {
+        /// Cycles averaged.
+        cycles: usize,
+        /// The offsets subtracted [rad].
+        offsets: Vec<[f64; 2]>,
+    },
+    /// The offsets given by the caller (e.g. the `calibrate` command's file).
+    Given,
+    /// No offsets (no on-ground segment and none given).
+    None,
+}
+
+/// What loading a recording did.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoadReport {
+    /// The file.
+    pub file: PathBuf,
+    /// Records read.
+    pub records: usize,
+    /// Samples produced.
+    pub samples: usize,
+    /// Odometry samples dropped: no motor outputs yet or too old.
+    pub dropped_no_motors: usize,
+    /// Odometry samples dropped: a PWM value outside what the rotor model accepts (NaN).
+    pub dropped_bad_motors: usize,
+    /// Samples without a whisker cycle close enough in time (θ NaN).
+    pub without_whiskers: usize,
+    /// Inputs the frontend rejected (counted per reason by its decoder).
+    pub rejected_inputs: u64,
+    /// The whisker zero.
+    pub zero: WhiskerZero,
+}
+
+impl fmt::Display for LoadReport {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{}: {} records -> {} samples ({} without motor outputs, {} with bad motor outputs, {} without whiskers, {} rejected inputs); whisker zero: ",
+            self.file.display(),
+            self.records,
+            self.samples,
+            self.dropped_no_motors,
+            self.dropped_bad_motors,
+            self.without_whiskers,
+            self.rejected_inputs
+        )?;
+        match &self.zero {
+            WhiskerZero::OnGround { cycles, .. } => {
+                write!(f, "on-ground reading ({cycles} cycles)")
+            }
+            WhiskerZero::Given => write!(f, "given offsets"),
+            WhiskerZero::None => write!(f, "NONE (no on-ground segment; θ not zeroed)"),
+        }
+    }
+}
+
+/// θ per configured whisker (config order) of a cycle; NaN where missing or unusable.
+fn cycle_theta(cfg: &Config, cycle: &WhiskerCycle) -> Vec<Vector2<f64>> {
+    cfg.whiskers
+        .iter()
+        .map(|w| {
+            cycle
+                .readings()
+                .iter()
+                .find(|r| r.sensor_id == w.id)
+                .filter(|r| {
+                    r.status & whisker_status::OK != 0 && r.status & whisker_status::UNUSABLE == 0
+                })
+                .and_then(|r| {
+                    let b = Vector3::new(
+                        f64::from(r.b_ut[0]),
+                        f64::from(r.b_ut[1]),
+                        f64::from(r.b_ut[2]),
+                    );
+                    field_to_angles(&b, w.magnet).ok()
+                })
+                .unwrap_or_else(|| Vector2::repeat(f64::NAN))
+        })
+        .collect()
+}
+
+/// A flight from the records of one recording.
+pub fn flight_from_records(
+    name: &Path,
+    records: &[Record],
+    cfg: &Config,
+    offsets: &[[f64; 2]],
+    opt: &LoadOptions,
+) -> Result<(Flight, LoadReport), SysidError> {
+    let rotors = RotorModel::from_config(cfg).map_err(|e| SysidError::Config {
+        file: name.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let n_rotors = cfg.rotors.len().min(MAX_ROTORS);
+    let mut frontend = Frontend::new(cfg);
+    let mut inputs: Vec<Input> = Vec::new();
+    for r in records {
+        frontend.push_frame(
+            r.timestamp_us,
+            u8::try_from(r.header.system_id).unwrap_or(u8::MAX),
+            r.header.component_id,
+            &r.message,
+            &mut |_, i| inputs.push(i),
+        );
+    }
+    frontend.flush(&mut |_, i| inputs.push(i));
+    inputs.sort_by_key(|i| i.t_us);
+
+    let mut rep = LoadReport {
+        file: name.to_path_buf(),
+        records: records.len(),
+        samples: 0,
+        dropped_no_motors: 0,
+        dropped_bad_motors: 0,
+        without_whiskers: 0,
+        rejected_inputs: frontend.counters().rejected,
+        zero: WhiskerZero::None,
+    };
+
+    // Whisker cycles in time order, for nearest-in-time lookup.
+    let cycles: Vec<(u64, Vec<Vector2<f64>>)> = inputs
+        .iter()
+        .filter_map(|i| match &i.kind {
+            InputKind::Whiskers(c) => Some((i.t_us, cycle_theta(cfg, c))),
+            _ => None,
+        })
+        .collect();
+    let period_us = (1e6 / opt.rate_hz).round() as u64;
+    let max_motor_age_us = (opt.max_motor_age_s * 1e6).round() as u64;
+
+    let mut samples = Vec::new();
+    let mut motors: Option<(u64, [f64; MAX_ROTORS])> = None;
+    let mut motors_ok = true;
+    let mut last_t: Option<u64> = None;
+    let mut airborne_since: Option<u64> = None;
+    let t0 = inputs.first().map_or(0, |i| i.t_us);
+    for input in &inputs {
+        match &input.kind {
+            InputKind::Motors(m) => {
+                let mut u = [0.0; MAX_ROTORS];
+                motors_ok = true;
+                for (i, ui) in u.iter_mut().enumerate().take(n_rotors) {
+                    let k = usize::from(rotors.output_channel(i)).saturating_sub(1);
+                    let p = m.pwm_us.get(k).map_or(f64::NAN, |p| f64::from(*p));
+                    match rotors.throttle_from_pwm(i, p) {
+                        Ok((c, _)) => *ui = c,
+                        Err(_) => motors_ok = false,
+                    }
+                }
+                motors = Some((input.t_us, u));
+            }
+            InputKind::Odometry(o) => {
+                if last_t.is_some_and(|t| input.t_us < t + period_us - period_us / 10) {
+                    continue;
+                }
+                let Some((_, u)) = motors.filter(|(tm, _)| input.t_us <= tm + max_motor_age_us)
+                else {
+                    rep.dropped_no_motors += 1;
+                    continue;
+                };
+                if !motors_ok {
+                    rep.dropped_bad_motors += 1;
+                    continue;
+                }
+                last_t = Some(input.t_us);
+                let mean_u = u[..n_rotors].iter().sum::<f64>() / n_rotors.max(1) as f64;
+                if airborne_since.is_none() && mean_u > 0.05 {
+                    airborne_since = Some(input.t_us);
+                }
+                let k = cycles.partition_point(|(t, _)| *t < input.t_us);
+                let near = [k.checked_sub(1), Some(k)]
+                    .into_iter()
+                    .flatten()
+                    .filter_map(|j| cycles.get(j))
+                    .min_by_key(|(t, _)| t.abs_diff(input.t_us))
+                    .filter(|(t, _)| t.abs_diff(input.t_us) <= period_us / 2);
+                let theta = match near {
+                    Some((_, th)) => th.clone(),
+                    None => {
+                        rep.without_whiskers += 1;
+                        vec![Vector2::repeat(f64::NAN); cfg.whiskers.len()]
+                    }
+                };
+                samples.push(Sample {
+                    t: (input.t_us - t0) as f64 * 1e-6,
+                    p_w: o.p_w,
+                    v_w: o.v_w,
+                    a_w: Vector3::repeat(f64::NAN),
+                    q_wb: o.q_wb,
+                    omega_b: o.omega_b,
+                    throttle: u,
+                    n_rotors,
+                    theta,
+                });
+            }
+            _ => {}
+        }
+    }
+
+    // The whisker zero: mean θ over the motors-off cycles before take-off.
+    let first_motors = inputs
+        .iter()
+        .find(|i| matches!(i.kind, InputKind::Motors(_)))
+        .map_or(u64::MAX, |i| i.t_us);
+    let ground: Vec<&Vec<Vector2<f64>>> = match airborne_since {
+        Some(end) if opt.calibrate_on_ground => cycles
+            .iter()
+            .filter(|(t, _)| *t >= first_motors && *t < end)
+            .map(|(_, th)| th)
+            .collect(),
+        _ => Vec::new(),
+    };
+    let zero: Option<Vec<[f64; 2]>> = if ground.len() >= 10 {
+        let mut z = vec![[0.0; 2]; cfg.whiskers.len()];
+        let mut ok = true;
+        for (k, zk) in z.iter_mut().enumerate() {
+            let vals: Vec<&Vector2<f64>> = ground
+                .iter()
+                .map(|th| &th[k])
+                .filter(|v| v.iter().all(|x| x.is_finite()))
+                .collect();
+            if vals.len() < 10 {
+                ok = false;
+                break;
+            }
+            let m = vals.iter().copied().sum::<Vector2<f64>>() / vals.len() as f64;
+            *zk = [m.x, m.y];
+        }
+        ok.then_some(z)
+    } else {
+        None
+    };
+    let (subtract, zero_kind) = match zero {
+        Some(z) => (
+            z.clone(),
+            WhiskerZero::OnGround {
+                cycles: ground.len(),
+                offsets: z,
+            },
+        ),
+        None if offsets.len() == cfg.whiskers.len() && !offsets.is_empty() => {
+            (offsets.to_vec(), WhiskerZero::Given)
+        }
+        None => (vec![[0.0; 2]; cfg.whiskers.len()], WhiskerZero::None),
+    };
+    for s in &mut samples {
+        for (th, z) in s.theta.iter_mut().zip(&subtract) {
+            *th -= Vector2::from(*z);
+        }
+    }
+    rep.zero = zero_kind;
+    rep.samples = samples.len();
+    let name = name.display().to_string();
+    Ok((Flight::new(name, samples)?, rep))
+}
+
+/// Loads each file as one flight (`whiskerd sysid …`).
+pub fn load_flights(
+    files: &[PathBuf],
+    cfg: &Config,
+    offsets: &[[f64; 2]],
+    opt: &LoadOptions,
+) -> Result<Vec<(Flight, LoadReport)>, SysidError> {
+    files
+        .iter()
+        .map(|f| {
+            let records = crate::replay::read_files(std::slice::from_ref(f)).map_err(|e| {
+                SysidError::Recording {
+                    file: f.clone(),
+                    message: e.to_string(),
+                }
+            })?;
+            flight_from_records(f, &records, cfg, offsets, opt)
+        })
+        .collect()
+}
