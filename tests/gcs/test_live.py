@@ -196,6 +196,13 @@ def test_airflow_estimate_against_truth(live):
     err = {k: {"n": 0, "wind": [0.0, 0.0], "touch_max": 0.0, "drag": [0.0, 0.0],
                "touch_truth": 0.0, "wind_truth": 0.0} for k in windows}
     for e in of(live, "AIRFLOW_ESTIMATE"):
+        forces = [getattr(e, f"f_{q}_{a}") for q in ("ext", "drag", "touch") for a in "ned"]
+        if any(math.isnan(x) for x in forces):
+            # Before the filter has initialised (slow start on a loaded machine) the
+            # estimate is unknown: NaN throughout, never flagged as a good estimate.
+            assert all(math.isnan(x) for x in forces), e
+            assert not (e.health & ok), e
+            continue
         # f_ext = f_drag + f_touch (float32 sums).
         for a, b, c in (("n", "n", "n"), ("e", "e", "e"), ("d", "d", "d")):
             x = getattr(e, f"f_ext_{a}")
