@@ -201,10 +201,10 @@ def test_airflow_estimate_against_truth(live):
             # Before the filter has initialised (slow start on a loaded machine) parts of
             # the estimate are unknown (NaN): never flagged as a good estimate, and NaN
             # propagates into f_ext = f_drag + f_touch axis by axis.
-            assert not (e.health & ok), e
+            assert not (e.health & ok), e.to_dict()
             for a in "ned":
                 parts = (getattr(e, f"f_drag_{a}"), getattr(e, f"f_touch_{a}"))
-                assert math.isnan(getattr(e, f"f_ext_{a}")) == any(map(math.isnan, parts)), e
+                assert math.isnan(getattr(e, f"f_ext_{a}")) == any(map(math.isnan, parts)), e.to_dict()
             continue
         # f_ext = f_drag + f_touch (float32 sums).
         for a, b, c in (("n", "n", "n"), ("e", "e", "e"), ("d", "d", "d")):
