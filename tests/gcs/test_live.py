@@ -196,16 +196,6 @@ def test_airflow_estimate_against_truth(live):
     err = {k: {"n": 0, "wind": [0.0, 0.0], "touch_max": 0.0, "drag": [0.0, 0.0],
                "touch_truth": 0.0, "wind_truth": 0.0} for k in windows}
     for e in of(live, "AIRFLOW_ESTIMATE"):
-        forces = [getattr(e, f"f_{q}_{a}") for q in ("ext", "drag", "touch") for a in "ned"]
-        if any(math.isnan(x) for x in forces):
-            # Before the filter has initialised (slow start on a loaded machine) parts of
-            # the estimate are unknown (NaN): never flagged as a good estimate, and NaN
-            # propagates into f_ext = f_drag + f_touch axis by axis.
-            assert not (e.health & ok), e.to_dict()
-            for a in "ned":
-                parts = (getattr(e, f"f_drag_{a}"), getattr(e, f"f_touch_{a}"))
-                assert math.isnan(getattr(e, f"f_ext_{a}")) == any(map(math.isnan, parts)), e.to_dict()
-            continue
         # f_ext = f_drag + f_touch (float32 sums).
         for a, b, c in (("n", "n", "n"), ("e", "e", "e"), ("d", "d", "d")):
             x = getattr(e, f"f_ext_{a}")
