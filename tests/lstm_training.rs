@@ -3,7 +3,7 @@
 //! and the trained model selected by the config switch (`[daemon] airflow = "lstm"`) in
 //! the replay — the same pipeline construction as the live daemon — and Table I.
 
-use hil::recording::{record_flight, RecordingOptions};
+use hil::recording::{record_to_records, RecordingOptions};
 use hil::scenario::Scenario;
 use hil::sim::Sim;
 use std::path::{Path, PathBuf};
@@ -11,8 +11,8 @@ use whiskerd::config::{Config, Spin};
 use whiskerd::dialect::MavMessage;
 use whiskerd::lstm::dataset::{build_flight, LabelSource};
 use whiskerd::pipeline::AirflowSource;
-use whiskerd::record::{Record, TlogWriter, WriterOptions};
-use whiskerd::replay::{read_files, rmse, run_records, table1};
+use whiskerd::record::Record;
+use whiskerd::replay::{rmse, run_records, table1};
 use whiskerd::train::{train, Progress, TrainOptions};
 
 fn root() -> PathBuf {
@@ -23,27 +23,12 @@ fn root() -> PathBuf {
 fn fly(seed: u64, seconds: f64) -> (Config, Vec<Record>) {
     let loaded = Scenario::load(root().join("hil/scenarios/joystick_test.toml")).unwrap();
     let mut sim = Sim::new(&loaded.scenario, &loaded.vehicle, Some(seed)).unwrap();
-    let path = std::env::temp_dir().join(format!(
-        "whiskerd-lstm-training-{}-{seed}.tlog",
-        std::process::id()
-    ));
-    let w = TlogWriter::create(
-        &path,
-        WriterOptions {
-            overwrite: true,
-            ..WriterOptions::default()
-        },
-    )
-    .unwrap();
-    record_flight(
+    let records = record_to_records(
         &mut sim,
-        w,
         RecordingOptions::for_scenario(&loaded.scenario),
         Some(seconds),
     )
     .unwrap();
-    let records = read_files(std::slice::from_ref(&path)).unwrap();
-    let _ = std::fs::remove_file(&path);
     (loaded.vehicle, records)
 }
 

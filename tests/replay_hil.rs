@@ -3,37 +3,23 @@
 //! Wind-phase accuracy of the four-phase experiment's first 35 s (hover, blowers on), from
 //! the replay's own truth alignment (WHISKER_SIM_TRUTH).
 
-use hil::recording::{record_flight, RecordingOptions};
+use hil::recording::{record_to_records, RecordingOptions};
 use hil::scenario::Scenario;
 use hil::sim::Sim;
 use std::path::PathBuf;
-use whiskerd::record::{TlogWriter, WriterOptions};
-use whiskerd::replay::{read_files, rmse, run_records};
+use whiskerd::replay::{rmse, run_records};
 
 #[test]
 fn replay_of_a_fast_mode_recording_tracks_the_truth() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let loaded = Scenario::load(root.join("hil/scenarios/four_phase.toml")).unwrap();
     let mut sim = Sim::new(&loaded.scenario, &loaded.vehicle, None).unwrap();
-    let path =
-        std::env::temp_dir().join(format!("whiskerd-replay-hil-{}.tlog", std::process::id()));
-    let w = TlogWriter::create(
-        &path,
-        WriterOptions {
-            overwrite: true,
-            ..WriterOptions::default()
-        },
-    )
-    .unwrap();
-    record_flight(
+    let records = record_to_records(
         &mut sim,
-        w,
         RecordingOptions::for_scenario(&loaded.scenario),
         Some(35.0),
     )
     .unwrap();
-    let records = read_files(std::slice::from_ref(&path)).unwrap();
-    let _ = std::fs::remove_file(&path);
     let run = run_records(&loaded.vehicle, &[], &records).unwrap();
     let reports = run.reports();
     assert!(reports.len() > 340, "{} estimates", reports.len());

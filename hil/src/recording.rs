@@ -231,6 +231,40 @@ impl FastRecorder {
     }
 }
 
+/// Records `sim` with [`record_flight`] into a temporary `.tlog` (deleted afterwards) and
+/// reads it back: the records exactly as `whiskerd replay`, `sysid` and `train` read a file.
+/// For tests and tools that need a recording in memory.
+pub fn record_to_records(
+    sim: &mut Sim,
+    opts: RecordingOptions,
+    t_end: Option<f64>,
+) -> Result<Vec<whiskerd::record::Record>, RecordError> {
+    use std::sync::atomic::{AtomicU64, Ordering};
+    static N: AtomicU64 = AtomicU64::new(0);
+    let path = std::env::temp_dir().join(format!(
+        "hil-recording-{}-{}.tlog",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed)
+    ));
+    let writer = TlogWriter::create(
+        &path,
+        whiskerd::record::WriterOptions {
+            overwrite: true,
+            ..whiskerd::record::WriterOptions::default()
+        },
+    )?;
+    let recorded = record_flight(sim, writer, opts, t_end).and_then(|_| {
+        let mut reader = whiskerd::record::TlogReader::open(&path)?;
+        let mut out = Vec::new();
+        while let Some(rec) = reader.next_record()? {
+            out.push(rec);
+        }
+        Ok(out)
+    });
+    let _ = std::fs::remove_file(&path);
+    recorded
+}
+
 /// Flies `sim` until it finishes (or until `t_end` [s]) and records the flight; returns
 /// the recording's summary and the messages written by id.
 pub fn record_flight(
