@@ -126,12 +126,14 @@ fn run_command_stops_on_sigterm_with_a_complete_recording() {
         .filter(|(_, t)| t == "WATCHDOG=1")
         .map(|(at, _)| *at)
         .collect();
-    let run_s = (t_term - notes[0].0).as_secs_f64();
-    assert!(
-        dogs.len() as f64 >= 2.0 * run_s - 2.0,
-        "{} WATCHDOG=1 in {run_s:.1} s",
-        dogs.len()
-    );
+    // systemd's view: the first WATCHDOG=1 within the timeout after READY=1, never a gap
+    // of the timeout between two, and the last one within the timeout before SIGTERM.
+    // (Not a cadence test: a loaded CI machine may stretch the 0.5 s period.)
+    assert!(dogs.len() >= 2, "{} WATCHDOG=1", dogs.len());
+    let first = (dogs[0] - notes[0].0).as_secs_f64();
+    assert!(first < 1.0, "first WATCHDOG=1 {first:.2} s after READY=1");
+    let last = (t_term - *dogs.last().unwrap()).as_secs_f64();
+    assert!(last < 1.0, "last WATCHDOG=1 {last:.2} s before SIGTERM");
     for w in dogs.windows(2) {
         let gap = (w[1] - w[0]).as_secs_f64();
         assert!((0.4..1.0).contains(&gap), "watchdog gap {gap} s");
