@@ -18,6 +18,17 @@ use nalgebra::{SMatrix, SVector, Vector3};
 /// lock the filter out of its main aiding source for good.
 pub const ODOMETRY_REJECTIONS_BEFORE_RESET: u32 = 20;
 
+/// Consecutive gated whisker updates after which the update is fused anyway with its noise
+/// inflated by `2 NIS / threshold` (a soft gate; at 50 Hz after 0.5 s), and again at every
+/// further rejection until one passes the gate. Without this a wind estimate that drifted
+/// while the whiskers disagreed (e.g. a growing pull that the touch random walk lags,
+/// booked as drag) locks the filter out of its only wind sensor for good, as persistent
+/// odometry rejection would lock out the kinematics (issue 7: under the blowers with the
+/// pull, the whiskers were gated for 15 s and the wind drifted 1.9 m/s east). Re-setting
+/// the wind's covariance instead was tried and is worse: the first update from a wide
+/// prior through the quadratic whisker model lands far off.
+pub const WHISKER_REJECTIONS_BEFORE_RESET: u32 = 25;
+
 /// Longest interval one prediction integrates \[µs\]; longer gaps need re-initialization.
 pub const MAX_PREDICT_US: u64 = 1_000_000;
 
@@ -177,7 +188,7 @@ pub struct WindForceFilter {
     pub(crate) weights: UtWeights,
     pub(crate) weights9: UtWeights,
     q_density: ErrorVector,
-    p0: ErrorVector,
+    pub(crate) p0: ErrorVector,
     pub(crate) r_odometry: SVector<f64, 12>,
     pub(crate) r_theta_var: f64,
     pub(crate) r_theta_rel_sq: f64,
@@ -195,6 +206,7 @@ pub struct WindForceFilter {
     pub(crate) last_separating_fusion_us: Option<u64>,
     pub(crate) counters: Counters,
     pub(crate) odometry_gated_in_a_row: u32,
+    pub(crate) whiskers_gated_in_a_row: u32,
     sigma: [State; N_SIGMA],
 }
 
@@ -268,6 +280,7 @@ impl WindForceFilter {
             last_separating_fusion_us: None,
             counters: Counters::default(),
             odometry_gated_in_a_row: 0,
+            whiskers_gated_in_a_row: 0,
             sigma: [State::default(); N_SIGMA],
         })
     }
@@ -291,6 +304,7 @@ impl WindForceFilter {
         self.t_us = t_us;
         self.last_separating_fusion_us = None;
         self.odometry_gated_in_a_row = 0;
+        self.whiskers_gated_in_a_row = 0;
         self.status = FilterStatus::Running;
         Ok(())
     }
@@ -933,6 +947,48 @@ mod tests {
         assert_eq!((*calls_a, *calls_b), (1 + 2 * 12, 1 + 2 * N_ERR));
         assert!(a.x.boxminus(&b.x).norm() < 1e-12);
         assert!((a.p - b.p).abs().max() < 1e-12 * f.p.abs().max());
+    }
+
+    #[test]
+    fn persistent_whisker_rejection_ends_in_a_soft_fusion_that_recovers_the_wind() {
+        use crate::estimator::synthetic::{Scenario, SyntheticRun};
+        let cfg =
+            Config::from_toml_str(include_str!("../../config/hexarotor.toml"), "h.toml").unwrap();
+        let sc = Scenario {
+            wind_w: Vector3::new(3.0, 0.0, 0.0),
+            ..Scenario::default()
+        };
+        let mut gen = SyntheticRun::new(&cfg, sc, 9);
+        let mut f = WindForceFilter::new(&cfg).unwrap();
+        let mut run_to = |f: &mut WindForceFilter, gen: &mut SyntheticRun, t_us: u64| {
+            while gen.time_us() < t_us {
+                for ev in gen.events().into_iter().flatten() {
+                    let _ = ev.apply_to(f);
+                }
+                gen.advance();
+            }
+        };
+        run_to(&mut f, &mut gen, 3_000_000);
+        assert!((f.x.v_wind_w - Vector3::new(3.0, 0.0, 0.0)).norm() < 0.3);
+        assert_eq!(f.counters.whisker_soft_fusions, 0);
+        // A wind estimate knocked 6 m/s east, confidently: every whisker update is gated
+        // (the wind's random walk alone would take seconds to widen the gate).
+        f.x.v_wind_w.y += 6.0;
+        for k in idx::V_WIND..idx::V_WIND + 3 {
+            f.p.row_mut(k).fill(0.0);
+            f.p.column_mut(k).fill(0.0);
+            f.p[(k, k)] = 1e-4;
+        }
+        let gated = f.counters.whiskers.rejected_gate;
+        run_to(&mut f, &mut gen, 3_400_000);
+        assert!(f.counters.whiskers.rejected_gate >= gated + 15);
+        assert_eq!(f.counters.whisker_soft_fusions, 0);
+        // After WHISKER_REJECTIONS_BEFORE_RESET rejections the soft gate fuses them and the
+        // wind comes back.
+        run_to(&mut f, &mut gen, 6_000_000);
+        assert!(f.counters.whisker_soft_fusions > 0);
+        let err = (f.x.v_wind_w - Vector3::new(3.0, 0.0, 0.0)).norm();
+        assert!(err < 0.3, "wind error {err} after the soft fusions");
     }
 
     #[test]

@@ -28,5 +28,8 @@ pub mod ut;
 mod whiskers;
 
 pub use crate::model::ControlInput;
-pub use filter::{WindForceFilter, MAX_PREDICT_US, ODOMETRY_REJECTIONS_BEFORE_RESET};
+pub use filter::{
+    WindForceFilter, MAX_PREDICT_US, ODOMETRY_REJECTIONS_BEFORE_RESET,
+    WHISKER_REJECTIONS_BEFORE_RESET,
+};
 pub use types::*;

@@ -117,6 +117,9 @@ pub struct Counters {
     pub resets: u64,
     /// Kinematic re-initializations after persistent odometry rejection.
     pub kinematic_resets: u64,
+    /// Whisker updates fused with inflated noise after persistent rejection (the soft gate
+    /// of [`super::WHISKER_REJECTIONS_BEFORE_RESET`]).
+    pub whisker_soft_fusions: u64,
 }
 
 /// A 3-vector estimate with its covariance.

@@ -7,7 +7,7 @@
 //! from the held thrust times the mean thrust scale, and a deflection noise that grows
 //! with the predicted deflection, `σ_i² = r_theta² + (r_theta_rel |θ̂_i|)²`.
 
-use super::filter::{Source, WindForceFilter};
+use super::filter::{Source, WindForceFilter, WHISKER_REJECTIONS_BEFORE_RESET};
 use super::state::idx;
 use super::types::{EstimatorError, UpdateOutcome, WhiskerAngles, MAX_WHISKERS};
 use crate::model::relative_airflow_b;
@@ -47,22 +47,44 @@ impl WindForceFilter {
         if n == 0 {
             return Ok(UpdateOutcome::Skipped);
         }
-        // The usual four sensors fit the 8-row update; more use the full size.
-        let out = if n <= 4 {
-            self.whisker_update::<8>(angles, &slots[..n])
-        } else {
-            self.whisker_update::<{ 2 * MAX_WHISKERS }>(angles, &slots[..n])
-        }?;
+        let mut out = self.whisker_update_sized(angles, &slots[..n], 1.0)?;
+        if let UpdateOutcome::Gated { nis, threshold, .. } = out {
+            self.whiskers_gated_in_a_row += 1;
+            if self.whiskers_gated_in_a_row >= WHISKER_REJECTIONS_BEFORE_RESET {
+                // Persistent rejection: fuse with the noise inflated so that the
+                // innovation sits inside the gate (a soft gate), pulling the drifted
+                // wind back towards what the whiskers see.
+                let scale = 2.0 * nis / threshold;
+                self.counters.whisker_soft_fusions += 1;
+                out = self.whisker_update_sized(angles, &slots[..n], scale)?;
+            }
+        }
         if matches!(out, UpdateOutcome::Fused { .. }) {
+            self.whiskers_gated_in_a_row = 0;
             self.last_separating_fusion_us = Some(self.t_us);
         }
         Ok(out)
+    }
+
+    /// The usual four sensors fit the 8-row update; more use the full size.
+    fn whisker_update_sized(
+        &mut self,
+        angles: &WhiskerAngles,
+        slots: &[usize],
+        r_scale: f64,
+    ) -> Result<UpdateOutcome, EstimatorError> {
+        if slots.len() <= 4 {
+            self.whisker_update::<8>(angles, slots, r_scale)
+        } else {
+            self.whisker_update::<{ 2 * MAX_WHISKERS }>(angles, slots, r_scale)
+        }
     }
 
     fn whisker_update<const M: usize>(
         &mut self,
         angles: &WhiskerAngles,
         slots: &[usize],
+        r_scale: f64,
     ) -> Result<UpdateOutcome, EstimatorError> {
         let geo = self.whiskers;
         // Real thrust per rotor for the wash: the held f_cmd times the mean thrust scale
@@ -83,8 +105,8 @@ impl WindForceFilter {
             } else {
                 self.r_theta_var
             };
-            r[2 * j] = var;
-            r[2 * j + 1] = var;
+            r[2 * j] = var * r_scale;
+            r[2 * j + 1] = var * r_scale;
         }
         let mut sel = [0usize; MAX_WHISKERS];
         sel[..slots.len()].copy_from_slice(slots);
