@@ -960,7 +960,7 @@ mod tests {
         };
         let mut gen = SyntheticRun::new(&cfg, sc, 9);
         let mut f = WindForceFilter::new(&cfg).unwrap();
-        let mut run_to = |f: &mut WindForceFilter, gen: &mut SyntheticRun, t_us: u64| {
+        let run_to = |f: &mut WindForceFilter, gen: &mut SyntheticRun, t_us: u64| {
             while gen.time_us() < t_us {
                 for ev in gen.events().into_iter().flatten() {
                     let _ = ev.apply_to(f);
