@@ -313,8 +313,8 @@ pub struct FilterConfig {
 /// filter adapts s only while a touch is improbable — the vehicle has climbed
 /// `min_height` above where the filter started, the horizontal touch estimate is below
 /// `touch_threshold`, and that has held for `resume_after` (not needed before the first
-/// contact) — and then adds the prior "no vertical touch" (σ `no_touch_sigma`) that
-/// resolves the hover ambiguity in favour of s. Otherwise s is held: no process noise and
+/// contact) — and then adds the prior "no vertical touch" (σ `no_touch_sigma`, at every
+/// odometry update, not gated) that resolves the hover ambiguity in favour of s. Otherwise s is held: no process noise and
 /// no update of s (a Schmidt "consider" update), so a pull cannot be absorbed into it.
 /// A purely vertical push that starts while adapting is absorbed into s at the adaptation
 /// rate `q` until the next horizontal sign of contact — the unobservable case above.
@@ -734,6 +734,49 @@ mod tests {
         // Absent means 0: the paper's isotropic-only model.
         let c = with("rotor_drag_coeff = 0.01", "").unwrap();
         assert_eq!(c.drag.rotor_drag_coeff, 0.0);
+    }
+
+    #[test]
+    fn issue7_options_are_validated() {
+        let c = Config::from_toml_str(SHIPPED, "hexarotor.toml").unwrap();
+        assert!(c.filter.thrust_scale.adapt);
+        assert!(c.whiskers[1].wash_coeff > 0.0);
+        assert_eq!(
+            invalid_key(with("initial = 1.0", "initial = 0.1")),
+            "filter.thrust_scale.initial"
+        );
+        assert_eq!(
+            invalid_key(with("no_touch_sigma = 0.2", "no_touch_sigma = 0.0")),
+            "filter.thrust_scale.no_touch_sigma"
+        );
+        assert_eq!(
+            invalid_key(with("r_theta_rel = 0.0", "r_theta_rel = -0.1")),
+            "filter.r_theta_rel"
+        );
+        assert_eq!(
+            invalid_key(with("wash_coeff = 0.241", "wash_coeff = nan")),
+            "whiskers[1].wash_coeff"
+        );
+        match with("min_height = 0.3", "min_height = 0.3\nmin_heigth = 1.0") {
+            Err(ConfigError::Parse { message, .. }) => {
+                assert!(message.contains("min_heigth"), "{message}")
+            }
+            other => panic!("{other:?}"),
+        }
+        // Absent: the paper's filter.
+        let text: String = SHIPPED
+            .lines()
+            .filter(|l| !l.starts_with("wash_coeff"))
+            .collect::<Vec<_>>()
+            .join("\n");
+        let text = text
+            .split("[filter.thrust_scale]")
+            .next()
+            .unwrap()
+            .to_string();
+        let c = Config::from_toml_str(&text, "t.toml").unwrap();
+        assert!(!c.filter.thrust_scale.adapt && c.filter.thrust_scale.initial == 1.0);
+        assert!(c.whiskers.iter().all(|w| w.wash_coeff == 0.0));
     }
 
     #[test]

@@ -78,3 +78,42 @@ fn rotor_drag_term_removes_the_drag_deficit_and_its_leak_into_touch() {
     assert!(m_on.touch.norm() < 0.2, "on: {m_on:?}");
     eprintln!("rotor drag off: {m_off:?}\nrotor drag on: {m_on:?}");
 }
+
+/// Hovering with 10 % less thrust than the configured rotor curve (the truth's thrust
+/// scale 0.9), no touch: the paper's filter books the missing 1.4 N as a vertical touch;
+/// with the thrust-scale state adapted (no climb needed here: `min_height = 0`) the scale
+/// converges to 0.9 and the touch goes away.
+#[test]
+fn thrust_scale_state_removes_the_spurious_vertical_touch() {
+    let sc = Scenario {
+        wind_w: Vector3::new(2.0, 0.0, 0.0),
+        kinematic_noise: false,
+        truth_thrust_scale: Some(0.9),
+        ..Scenario::default()
+    };
+    let mut off = config();
+    off.filter.thrust_scale.adapt = false;
+    let mut on = config();
+    on.filter.thrust_scale.adapt = true;
+    on.filter.thrust_scale.min_height = 0.0;
+    let m_off = run(&off, sc, 23, 12.0, 6.0);
+    let m_on = run(&on, sc, 23, 12.0, 6.0);
+    // The controller commands f_cmd = m g / 0.9; the config's curve says that is
+    // m g (1/0.9 − 1) = 1.43 N more than the weight, which the paper's filter books as a
+    // touch pushing down (+z NED).
+    assert!((m_off.touch.z - 1.43).abs() < 0.1, "off: {m_off:?}");
+    assert!(m_on.touch.norm() < 0.1, "on: {m_on:?}");
+    // And the scale itself.
+    let mut gen = SyntheticRun::new(&on, sc, 23);
+    let mut f = WindForceFilter::new(&on).unwrap();
+    while gen.time_us() < 12_000_000 {
+        for ev in gen.events().into_iter().flatten() {
+            let _ = ev.apply_to(&mut f);
+        }
+        gen.advance();
+    }
+    let (s, sigma) = f.estimate().thrust_scale;
+    assert!((s - 0.9).abs() < 0.01 && sigma < 0.02, "s = {s} ± {sigma}");
+    assert!(f.thrust_scale_adapting());
+    eprintln!("thrust scale off: {m_off:?}\non: {m_on:?}\ns = {s} ± {sigma}");
+}

@@ -144,6 +144,9 @@ pub(crate) struct ThrustScaleMode {
     pub(crate) started: bool,
     /// Down position where the filter started \[m\] (take-off reference).
     pub(crate) start_down: f64,
+    /// Airborne: has climbed `min_height` above the start, and the thrust has not dropped
+    /// below half the weight since (landed).
+    pub(crate) airborne: bool,
 }
 
 impl ThrustScaleMode {
@@ -161,6 +164,7 @@ impl ThrustScaleMode {
             contact_seen: false,
             started: false,
             start_down: 0.0,
+            airborne: false,
         }
     }
 
@@ -170,6 +174,7 @@ impl ThrustScaleMode {
         self.contact_seen = false;
         self.started = false;
         self.start_down = start_down;
+        self.airborne = false;
     }
 }
 
@@ -711,10 +716,10 @@ impl WindForceFilter {
     }
 
     /// Decides whether the thrust scale adapts from now on (called at every odometry
-    /// update): adaptation is configured, the vehicle has climbed `min_height` above where
-    /// the filter started, the horizontal touch estimate is below `touch_threshold` (and
-    /// the last no-touch prior was not gated), and after a contact that has held for
-    /// `resume_after`.
+    /// update): adaptation is configured, the vehicle is airborne (it has climbed
+    /// `min_height` above where the filter started and the thrust has not dropped below half
+    /// the weight since), the horizontal touch estimate is below `touch_threshold`, and
+    /// after a contact that has held for `resume_after`.
     pub(crate) fn update_thrust_scale_mode(&mut self) {
         let m = &mut self.thrust_mode;
         if !m.cfg_adapt {
@@ -722,7 +727,13 @@ impl WindForceFilter {
             return;
         }
         let f = self.x.f_touch_w;
-        let airborne = m.start_down - self.x.p_w.z >= m.min_height;
+        let weight = self.process.body.mass * self.process.body.gravity;
+        if self.last_u.f_cmd * self.x.thrust_scale < 0.5 * weight {
+            m.airborne = false;
+        } else if m.start_down - self.x.p_w.z >= m.min_height {
+            m.airborne = true;
+        }
+        let airborne = m.airborne;
         let quiet = airborne && f.x.hypot(f.y) < m.touch_threshold;
         if quiet {
             let since = *m.quiet_since_us.get_or_insert(self.t_us);
@@ -746,8 +757,10 @@ impl WindForceFilter {
 
     /// While the thrust scale adapts: the prior "no vertical touch", `f_touch_w.z = 0`
     /// with σ `no_touch_sigma`, a linear update that resolves the hover ambiguity between
-    /// a vertical touch and a thrust-scale error in favour of the scale. Gated like every
-    /// update; a gated prior means a contact and stops adaptation.
+    /// a vertical touch and a thrust-scale error in favour of the scale. It is not gated:
+    /// its innovation is the very discrepancy the scale is there to absorb (when adaptation
+    /// starts it is the whole thrust error, many σ of the touch alone); contact is
+    /// detected by the horizontal touch instead ([`Self::update_thrust_scale_mode`]).
     pub(crate) fn no_touch_update(&mut self) -> Result<(), EstimatorError> {
         if !self.thrust_mode.adapting {
             return Ok(());
@@ -756,12 +769,8 @@ impl WindForceFilter {
         let pxz = SMatrix::<f64, N_ERR, 1>::from_fn(|r, _| self.p[(r, k)]);
         let s = SMatrix::<f64, 1, 1>::new(self.p[(k, k)] + self.thrust_mode.no_touch_var);
         let nu = SVector::<f64, 1>::new(-self.x.f_touch_w.z);
-        if let UpdateOutcome::Gated { .. } = self.gain_update(Source::NoTouch, &pxz, &s, &nu, 1)? {
-            let m = &mut self.thrust_mode;
-            m.adapting = false;
-            m.contact_seen = true;
-            m.quiet_since_us = None;
-        }
+        // Dimension 0 has no gate (its threshold is infinite).
+        self.gain_update(Source::NoTouch, &pxz, &s, &nu, 0)?;
         Ok(())
     }
 
