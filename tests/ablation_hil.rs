@@ -1,43 +1,30 @@
 //! The issue-7 ablation on a short fast-mode recording of the four-phase experiment
-//! (hover, then the 3.6 m/s blowers; `hil::recording::record_flight`, 35 s): the filter
+//! (hover, then the 3.6 m/s blowers; `hil::recording::record_to_records`, 35 s): the filter
 //! with every beyond-the-paper option on ("all-on", the shipped configuration) must beat the
 //! paper's filter on the rows the options exist for — the hover's vertical touch (the 10 %
 //! thrust-curve error of the simulated rotors) and the hover's vertical wind (propeller wash
 //! at the guard whiskers) — and, with the blowers on, keep the whiskers fused (the paper's
 //! constant whisker noise gates them) and the drag within the issue's 0.2 N.
 
-use hil::recording::{record_flight, RecordingOptions};
+use hil::recording::{record_to_records, RecordingOptions};
 use hil::scenario::Scenario;
 use hil::sim::Sim;
 use std::path::PathBuf;
 use whiskerd::pipeline::health;
-use whiskerd::record::{TlogWriter, WriterOptions};
 use whiskerd::replay::ablation::{ground_offsets, phase_errors, variant_config, AblationOptions};
-use whiskerd::replay::{read_files, run_records};
+use whiskerd::replay::run_records;
 
 #[test]
 fn all_options_beat_the_paper_on_a_four_phase_recording() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let loaded = Scenario::load(root.join("hil/scenarios/four_phase.toml")).unwrap();
     let mut sim = Sim::new(&loaded.scenario, &loaded.vehicle, None).unwrap();
-    let path = std::env::temp_dir().join(format!("whiskerd-ablation-{}.tlog", std::process::id()));
-    let w = TlogWriter::create(
-        &path,
-        WriterOptions {
-            overwrite: true,
-            ..WriterOptions::default()
-        },
-    )
-    .unwrap();
-    record_flight(
+    let records = record_to_records(
         &mut sim,
-        w,
         RecordingOptions::for_scenario(&loaded.scenario),
         Some(35.0),
     )
     .unwrap();
-    let records = read_files(std::slice::from_ref(&path)).unwrap();
-    let _ = std::fs::remove_file(&path);
     let o = AblationOptions::default();
     // Offsets from the ground readings before take-off (the paper's calibration).
     let offsets = ground_offsets(&loaded.vehicle, &records, 0.8);
@@ -129,25 +116,12 @@ fn wash_term_removes_the_vertical_airflow_error_in_the_joystick_flight() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let loaded = Scenario::load(root.join("hil/scenarios/joystick_test.toml")).unwrap();
     let mut sim = Sim::new(&loaded.scenario, &loaded.vehicle, None).unwrap();
-    let path =
-        std::env::temp_dir().join(format!("whiskerd-ablation-js-{}.tlog", std::process::id()));
-    let w = TlogWriter::create(
-        &path,
-        WriterOptions {
-            overwrite: true,
-            ..WriterOptions::default()
-        },
-    )
-    .unwrap();
-    record_flight(
+    let records = record_to_records(
         &mut sim,
-        w,
         RecordingOptions::for_scenario(&loaded.scenario),
         Some(30.0),
     )
     .unwrap();
-    let records = read_files(std::slice::from_ref(&path)).unwrap();
-    let _ = std::fs::remove_file(&path);
     let o = AblationOptions::default();
     let offsets = ground_offsets(&loaded.vehicle, &records, 0.8);
     let mut rmse = Vec::new();
