@@ -20,9 +20,10 @@
 
 use super::{Flight, Sample, SysidError, MAX_ROTORS};
 use crate::config::Config;
-use crate::model::{field_to_angles, RotorModel};
+use crate::model::RotorModel;
 use crate::pipeline::frontend::Frontend;
-use crate::pipeline::{whisker_status, Input, InputKind, WhiskerCycle};
+use crate::pipeline::lstm_source::reading_theta;
+use crate::pipeline::{Input, InputKind, WhiskerCycle};
 use crate::record::Record;
 use nalgebra::{Vector2, Vector3};
 use std::fmt;
@@ -118,17 +119,7 @@ fn cycle_theta(cfg: &Config, cycle: &WhiskerCycle) -> Vec<Vector2<f64>> {
                 .readings()
                 .iter()
                 .find(|r| r.sensor_id == w.id)
-                .filter(|r| {
-                    r.status & whisker_status::OK != 0 && r.status & whisker_status::UNUSABLE == 0
-                })
-                .and_then(|r| {
-                    let b = Vector3::new(
-                        f64::from(r.b_ut[0]),
-                        f64::from(r.b_ut[1]),
-                        f64::from(r.b_ut[2]),
-                    );
-                    field_to_angles(&b, w.magnet).ok()
-                })
+                .and_then(|r| reading_theta(r, w.magnet, &Vector2::zeros()))
                 .unwrap_or_else(|| Vector2::repeat(f64::NAN))
         })
         .collect()
