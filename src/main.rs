@@ -2,8 +2,35 @@
 
 use anyhow::Context;
 
-fn main() -> anyhow::Result<()> {
+/// Every subcommand with its options (`whiskerd --help`, and the error for a bad command).
+const USAGE: &str = "usage: whiskerd run --config FILE | replay FILE.tlog... [--config FILE] [--out FILE] [--csv FILE] [--window S] [--compare-lstm MODEL]\n       \
+             | train FILE.tlog... --out MODEL.safetensors [--val FILE.tlog...] [--config FILE] [--epochs N] [--lr X] [--seq N] [--batch N] [--seed S]\n       \
+             | ablate FILE.tlog... [--config FILE] [--no-ground-offsets]\n       \
+             | sysid drag|whiskers|thrust FILE.tlog... [--config FILE] [--write-config OUT] [--thrust-scale S]\n       \
+             | export FILE.tlog --csv DIR | check-config FILE | sensors --config FILE | calibrate --config FILE [--out FILE]";
+
+/// `-h`/`--help` anywhere, or `whiskerd help`: the usage on stdout and success.
+/// Errors are printed as their chain of causes (`{:#}`), without a backtrace even when
+/// `RUST_BACKTRACE` is set, and exit with failure.
+fn main() -> std::process::ExitCode {
     let args: Vec<String> = std::env::args().collect();
+    if args.get(1).map(String::as_str) == Some("help")
+        || args.iter().skip(1).any(|a| a == "-h" || a == "--help")
+    {
+        println!("{USAGE}");
+        return std::process::ExitCode::SUCCESS;
+    }
+    match run(&args) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("whiskerd: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+/// The command named by `args[1]`.
+fn run(args: &[String]) -> anyhow::Result<()> {
     match args.get(1).map(String::as_str) {
         Some("check-config") => {
             let path = args.get(2).context("usage: whiskerd check-config FILE")?;
@@ -16,14 +43,14 @@ fn main() -> anyhow::Result<()> {
             );
             Ok(())
         }
-        Some("sensors") => Ok(whiskerd::sensor::cli::sensors(&flag(&args, "--config")?)?),
+        Some("sensors") => Ok(whiskerd::sensor::cli::sensors(&flag(args, "--config")?)?),
         Some("calibrate") => {
             let out = args
                 .iter()
                 .position(|a| a == "--out")
                 .and_then(|i| args.get(i + 1))
                 .map(std::path::PathBuf::from);
-            whiskerd::sensor::cli::calibrate(&flag(&args, "--config")?, out)?;
+            whiskerd::sensor::cli::calibrate(&flag(args, "--config")?, out)?;
             Ok(())
         }
         Some("export") => export_cmd(&args[2..]),
@@ -32,13 +59,7 @@ fn main() -> anyhow::Result<()> {
         Some("train") => train_cmd(&args[2..]),
         Some("ablate") => ablate_cmd(&args[2..]),
         Some("sysid") => sysid_cmd(&args[2..]),
-        _ => anyhow::bail!(
-            "usage: whiskerd run --config FILE | replay FILE.tlog... [--config FILE] [--out FILE] [--csv FILE] [--window S] [--compare-lstm MODEL]\n       \
-             | train FILE.tlog... --out MODEL.safetensors [--val FILE.tlog...] [--config FILE] [--epochs N] [--lr X] [--seq N] [--batch N] [--seed S]\n       \
-             | ablate FILE.tlog... [--config FILE] [--no-ground-offsets]\n       \
-             | sysid drag|whiskers|thrust FILE.tlog... [--config FILE] [--write-config OUT] [--thrust-scale S]\n       \
-             | export FILE.tlog --csv DIR | check-config FILE | sensors --config FILE | calibrate --config FILE [--out FILE]"
-        ),
+        _ => anyhow::bail!("{USAGE}"),
     }
 }
 

@@ -340,8 +340,27 @@ fn print_estimate(r: &whiskerd::pipeline::Report, truth: Option<&hil::sim::Truth
     );
 }
 
-fn main() -> anyhow::Result<()> {
+/// `-h`/`--help` anywhere, or `hil help`: the usage on stdout and success. Errors are
+/// printed as their chain of causes, without a backtrace even when `RUST_BACKTRACE` is set.
+fn main() -> std::process::ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
+    if args.first().map(String::as_str) == Some("help")
+        || args.iter().any(|a| a == "-h" || a == "--help")
+    {
+        println!("{USAGE}");
+        return std::process::ExitCode::SUCCESS;
+    }
+    match run(&args) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("hil: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+/// The command named by `args[0]`.
+fn run(args: &[String]) -> anyhow::Result<()> {
     match args.first().map(String::as_str) {
         Some("fly") => fly(&parse_fly(&args[1..])?),
         Some("demo") => demo(&args[1..]),
