@@ -5,7 +5,7 @@ use anyhow::Context;
 /// Every subcommand with its options (`whiskerd --help`, and the error for a bad command).
 const USAGE: &str = "usage: whiskerd run --config FILE | replay FILE.tlog... [--config FILE] [--out FILE] [--csv FILE] [--window S] [--compare-lstm MODEL]\n       \
              | train FILE.tlog... --out MODEL.safetensors [--val FILE.tlog...] [--config FILE] [--epochs N] [--lr X] [--seq N] [--batch N] [--seed S]\n       \
-             | ablate FILE.tlog... [--config FILE] [--no-ground-offsets]\n       \
+             | ablate FILE.tlog... [--config FILE] [--no-ground-zero]\n       \
              | sysid drag|whiskers|thrust FILE.tlog... [--config FILE] [--write-config OUT] [--thrust-scale S]\n       \
              | export FILE.tlog --csv DIR | check-config FILE | sensors --config FILE | calibrate --config FILE [--out FILE]";
 
@@ -246,9 +246,9 @@ fn train_cmd(args: &[String]) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// `whiskerd ablate FILE.tlog... [--config FILE] [--no-ground-offsets]`: the issue-7
-/// ablation table (whisker offsets from each recording's first 0.8 s on the ground unless
-/// `--no-ground-offsets`, then from the configuration's calibration file).
+/// `whiskerd ablate FILE.tlog... [--config FILE] [--no-ground-zero]`: the issue-7
+/// ablation table (whisker offsets zeroed on the ground before take-off by the pipeline
+/// unless `--no-ground-zero`: then only the configuration's calibration file).
 fn ablate_cmd(args: &[String]) -> anyhow::Result<()> {
     // The replays' contact and reset messages are per variant: warnings only by default.
     if std::env::var_os("RUST_LOG").is_none() {
@@ -257,21 +257,25 @@ fn ablate_cmd(args: &[String]) -> anyhow::Result<()> {
     init_logging();
     let mut files = Vec::new();
     let mut config = std::path::PathBuf::from(DEFAULT_CONFIG);
-    let mut opts = whiskerd::replay::ablation::AblationOptions::default();
+    let opts = whiskerd::replay::ablation::AblationOptions::default();
+    let mut ground_zero = true;
     let mut it = args.iter();
     while let Some(a) = it.next() {
         match a.as_str() {
             "--config" => config = it.next().context("--config needs a value")?.into(),
-            "--no-ground-offsets" => opts.ground_offsets_s = None,
+            "--no-ground-zero" => ground_zero = false,
             f if f.starts_with("--") => anyhow::bail!("ablate: unknown option {f}"),
             f => files.push(std::path::PathBuf::from(f)),
         }
     }
     anyhow::ensure!(
         !files.is_empty(),
-        "usage: whiskerd ablate FILE.tlog... [--config FILE] [--no-ground-offsets]"
+        "usage: whiskerd ablate FILE.tlog... [--config FILE] [--no-ground-zero]"
     );
-    let cfg = whiskerd::config::Config::load(&config)?;
+    let mut cfg = whiskerd::config::Config::load(&config)?;
+    if !ground_zero {
+        cfg.daemon.ground_zero_s = 0.0;
+    }
     let offsets = whiskerd::sensor::cli::load_offsets(&cfg, &config)?;
     print!(
         "{}",

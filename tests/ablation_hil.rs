@@ -11,7 +11,7 @@ use hil::scenario::Scenario;
 use hil::sim::Sim;
 use std::path::PathBuf;
 use whiskerd::pipeline::health;
-use whiskerd::replay::ablation::{ground_offsets, phase_errors, variant_config, AblationOptions};
+use whiskerd::replay::ablation::{phase_errors, variant_config, AblationOptions};
 use whiskerd::replay::run_records;
 
 #[test]
@@ -26,8 +26,9 @@ fn all_options_beat_the_paper_on_a_four_phase_recording() {
     )
     .unwrap();
     let o = AblationOptions::default();
-    // Offsets from the ground readings before take-off (the paper's calibration).
-    let offsets = ground_offsets(&loaded.vehicle, &records, 0.8);
+    // No calibration file: the pipeline zeroes the whiskers on the ground before take-off
+    // (`daemon.ground_zero_s`, the paper's calibration).
+    let offsets: Vec<[f64; 2]> = Vec::new();
     let mut results = Vec::new();
     for v in ["paper", "all-on"] {
         let cfg = variant_config(&loaded.vehicle, v).unwrap();
@@ -123,7 +124,7 @@ fn wash_term_removes_the_vertical_airflow_error_in_the_joystick_flight() {
     )
     .unwrap();
     let o = AblationOptions::default();
-    let offsets = ground_offsets(&loaded.vehicle, &records, 0.8);
+    let offsets: Vec<[f64; 2]> = Vec::new();
     let mut rmse = Vec::new();
     for v in ["paper", "wash", "all-on"] {
         let cfg = variant_config(&loaded.vehicle, v).unwrap();

@@ -242,9 +242,11 @@ async fn px4_reboot_is_a_clock_reset_and_streams_are_requested_again() {
     assert!(resets.contains(&1), "no clock reset of the autopilot");
     assert!(interval_requests(&mock).len() >= n_before + 6);
     drain(&mut link, Duration::from_millis(500)).await;
-    let heard = drain(&mut link, Duration::from_secs(1)).await;
+    // 2 s: about half the samples fall on a truth instant, and a loaded machine runs the
+    // mock's world in bursts (1 s once gave 19 of the 20 checked below).
+    let heard = drain(&mut link, Duration::from_secs(2)).await;
     let n = heard.counts.get("odometry").copied().unwrap_or(0);
-    assert!(n >= 40, "odometry after the reboot: {n}");
+    assert!(n >= 80, "odometry after the reboot: {n} in 2 s");
     check_odometry(&mock, &scenario, &heard.odometry);
     link.shutdown().await;
     mock.stop();

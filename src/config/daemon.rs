@@ -96,6 +96,12 @@ pub struct DaemonConfig {
     /// The LSTM model file (`whiskerd train` output, `.safetensors`), relative to the
     /// configuration file; required by `airflow = "lstm"` and checked to load.
     pub lstm_model: Option<PathBuf>,
+    /// On-ground whisker zero (`pipeline::ground_zero`): after the vehicle has stood still
+    /// with its motors off for this long, each whisker's offset becomes its mean reading
+    /// there (and follows it until the motors spin up) [s]. 0 disables it (offsets from the
+    /// calibration file only). Default 0.5. Wind on the ground is zeroed away too: shield
+    /// the whiskers at boot outdoors, or disable this and calibrate.
+    pub ground_zero_s: f64,
     /// Directory for `.tlog` recordings; default: no recording.
     pub record_dir: Option<PathBuf>,
     /// Rotate the recording at this size [MB]. Default 256.
@@ -130,6 +136,7 @@ impl Default for DaemonConfig {
             assume_no_touch: false,
             airflow: AirflowChoice::WhiskerModel,
             lstm_model: None,
+            ground_zero_s: 0.5,
             record_dir: None,
             record_max_mb: 256.0,
         }
@@ -160,6 +167,7 @@ impl DaemonConfig {
         }
         v.non_negative("daemon.reorder_window_ms", self.reorder_window_ms)?;
         v.non_negative("daemon.contact_hold_s", self.contact_hold_s)?;
+        v.non_negative("daemon.ground_zero_s", self.ground_zero_s)?;
         if self.output_rate_hz > 1000.0 {
             return v.fail("daemon.output_rate_hz", "must be at most 1000 Hz");
         }

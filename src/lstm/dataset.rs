@@ -40,6 +40,9 @@ pub enum DatasetError {
     /// Reading a recording failed.
     #[error(transparent)]
     Replay(#[from] crate::replay::ReplayError),
+    /// The rotor configuration cannot mix motor outputs.
+    #[error(transparent)]
+    Rotors(#[from] crate::model::RotorError),
     /// A flight yielded no labelled sample.
     #[error("{flight}: no labelled 50 Hz samples (whisker cycles: {cycles}, complete: {complete}; needs WHISKER_RAW, IMU, motor outputs and truth or odometry)")]
     Empty {
@@ -119,7 +122,9 @@ impl FlightSamples {
 }
 
 /// Builds one flight's samples from its records (file order) for configuration `cfg`
-/// with the calibrated whisker offsets (empty: none).
+/// with the calibrated whisker offsets (empty: none), re-zeroed on the ground with the
+/// motors off exactly as the pipeline does (`pipeline::ground_zero`), so the LSTM is
+/// trained on the θ it will see in the daemon.
 pub fn build_flight(
     cfg: &Config,
     offsets: &[[f64; 2]],
@@ -129,18 +134,14 @@ pub fn build_flight(
     let dc = &cfg.daemon;
     let us = |s: f64| (s * 1e6).round() as u64;
     let (imu_to, motors_to) = (us(dc.imu_timeout_s), us(dc.motors_timeout_s));
-    let slots: Vec<(u8, crate::config::MagnetPolarity, Vector2<f64>)> = cfg
+    let slots: Vec<(u8, crate::config::MagnetPolarity)> = cfg
         .whiskers
         .iter()
         .take(MAX_WHISKERS)
-        .enumerate()
-        .map(|(i, w)| {
-            let off = offsets
-                .get(i)
-                .map_or(Vector2::zeros(), |o| Vector2::from(*o));
-            (w.id, w.magnet, off)
-        })
+        .map(|w| (w.id, w.magnet))
         .collect();
+    let mut ground = crate::pipeline::GroundZero::new(cfg, offsets);
+    let rotors = crate::model::RotorModel::from_config(cfg)?;
     let mut inputs = LstmInputs::new(cfg)?;
     let mut frontend = Frontend::new(cfg);
     let mut reorder = ReorderBuffer::new(dc.reorder_window_us());
@@ -152,16 +153,27 @@ pub fn build_flight(
         InputKind::Imu(imu) => inputs.on_imu(i.t_us, &imu),
         InputKind::Motors(m) => {
             let ch: Vec<f64> = m.pwm_us.iter().map(|p| f64::from(*p)).collect();
+            if let Ok(out) = rotors.mix_channels(&ch) {
+                ground.on_control(i.t_us, out.input.f_cmd);
+            }
             inputs.on_motors(i.t_us, &ch);
         }
-        InputKind::Odometry(o) => odometry.push((i.t_us, o)),
+        InputKind::Odometry(o) => {
+            ground.on_odometry(&o.v_w);
+            odometry.push((i.t_us, o));
+        }
         InputKind::Whiskers(w) => {
             cycles += 1;
-            let mut angles = WhiskerAngles::default();
+            let mut raw = [None; MAX_WHISKERS];
             for r in w.readings() {
                 if let Some(k) = slots.iter().position(|s| s.0 == r.sensor_id) {
-                    angles.theta[k] = reading_theta(r, slots[k].1, &slots[k].2);
+                    raw[k] = reading_theta(r, slots[k].1, &Vector2::zeros());
                 }
+            }
+            ground.on_cycle(i.t_us, &raw);
+            let mut angles = WhiskerAngles::default();
+            for (k, th) in raw.iter().enumerate() {
+                angles.theta[k] = th.map(|th| th - ground.offset(k));
             }
             match inputs.features(i.t_us, &angles, imu_to, motors_to) {
                 Some(x) => samples.push((i.t_us, x)),

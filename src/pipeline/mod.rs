@@ -5,7 +5,8 @@
 //! push(arrival, Input) ─► ReorderBuffer ─► in time order:
 //!     Motors    : PWM per channel → throttle → (f_cmd, τ_cmd) by the rotor model, held
 //!     Odometry  : predict to t, odometry update (initializes / re-initializes the filter)
-//!     Whiskers  : b (as recorded, f32) → θ (eq:from_b_to_theta, polarity, offsets) →
+//!     Whiskers  : b (as recorded, f32) → θ (eq:from_b_to_theta, polarity, offsets;
+//!                 offsets re-zeroed on the ground with the motors off, `ground_zero`) →
 //!                 predict to t, whisker update
 //!     Imu       : staleness only
 //!   and at every output tick T = k·period of the event timeline (before the first input
@@ -29,6 +30,7 @@
 
 mod contact;
 pub mod frontend;
+pub mod ground_zero;
 pub mod lstm_source;
 pub mod publish;
 mod reorder;
@@ -36,6 +38,7 @@ pub mod synthetic;
 pub mod types;
 
 pub use contact::ContactDetector;
+pub use ground_zero::GroundZero;
 pub use lstm_source::{pipeline_for, LstmInputs, LstmSource, LstmStep};
 pub use reorder::{Refused, ReorderBuffer, MAX_FUTURE_US};
 pub use types::*;
@@ -79,7 +82,6 @@ pub enum PipelineError {
 struct Slot {
     id: u8,
     polarity: MagnetPolarity,
-    offset: Vector2<f64>,
     last_ok_us: Option<u64>,
 }
 
@@ -122,6 +124,8 @@ pub struct Pipeline {
     lstm: Option<LstmSource>,
     /// The source of the latest fused airflow information.
     last_airflow: AirflowSource,
+    /// The whisker offsets: calibrated, then zeroed on the ground.
+    ground: GroundZero,
 }
 
 fn us(s: f64) -> u64 {
@@ -150,16 +154,12 @@ impl Pipeline {
         let mut slots = [Slot {
             id: u8::MAX,
             polarity: MagnetPolarity::NorthUp,
-            offset: Vector2::zeros(),
             last_ok_us: None,
         }; MAX_WHISKERS];
         for (i, w) in cfg.whiskers.iter().enumerate().take(MAX_WHISKERS) {
             slots[i] = Slot {
                 id: w.id,
                 polarity: w.magnet,
-                offset: offsets
-                    .get(i)
-                    .map_or(Vector2::zeros(), |o| Vector2::from(*o)),
                 last_ok_us: None,
             };
         }
@@ -198,6 +198,7 @@ impl Pipeline {
             counters: PipelineCounters::default(),
             lstm: None,
             last_airflow: AirflowSource::WhiskerModel,
+            ground: GroundZero::new(cfg, offsets),
         })
     }
 
@@ -360,6 +361,7 @@ impl Pipeline {
         };
         self.control = Some(u);
         self.last_motors_us = Some(t);
+        self.ground.on_control(t, u.f_cmd);
         if let Some(l) = self.lstm.as_mut() {
             l.on_motors(t, &ch);
         }
@@ -372,6 +374,7 @@ impl Pipeline {
 
     fn on_odometry(&mut self, t: u64, o: &crate::estimator::Odometry) {
         self.last_odometry_us = Some(t);
+        self.ground.on_odometry(&o.v_w);
         let fresh_motors = !self.motors_stale(t);
         let needs_init = self.held || self.filter.status() != FilterStatus::Running;
         if needs_init {
@@ -399,9 +402,9 @@ impl Pipeline {
         }
     }
 
-    /// θ of a reading, `eq:from_b_to_theta` with the slot's polarity, minus its offset.
-    fn theta(slot: &Slot, r: &WhiskerReading) -> Option<Vector2<f64>> {
-        lstm_source::reading_theta(r, slot.polarity, &slot.offset)
+    /// The current offset of whisker slot `i`: calibrated, or zeroed on the ground.
+    pub fn whisker_offset(&self, i: usize) -> Vector2<f64> {
+        self.ground.offset(i)
     }
 
     fn on_whiskers(&mut self, t: u64, w: &WhiskerCycle) {
@@ -409,8 +412,7 @@ impl Pipeline {
             return;
         }
         self.last_whiskers_us = Some(t);
-        let mut angles = WhiskerAngles::default();
-        let mut any = false;
+        let mut raw = [None; MAX_WHISKERS];
         for r in w.readings() {
             let Some(i) = self.slots[..self.n_slots]
                 .iter()
@@ -419,13 +421,29 @@ impl Pipeline {
                 self.counters.whisker_rejects += 1;
                 continue;
             };
-            match Self::theta(&self.slots[i], r) {
+            match lstm_source::reading_theta(r, self.slots[i].polarity, &Vector2::zeros()) {
                 Some(th) => {
-                    angles.theta[i] = Some(th);
+                    raw[i] = Some(th);
                     self.slots[i].last_ok_us = Some(t);
-                    any = true;
                 }
                 None => self.counters.whisker_rejects += 1,
+            }
+        }
+        let before = self.ground.segments();
+        if self.ground.on_cycle(t, &raw) && self.ground.segments() != before {
+            self.counters.ground_zeros += 1;
+            tracing::info!(
+                t_us = t,
+                offsets = ?(0..self.n_slots).map(|i| self.ground.offset(i)).collect::<Vec<_>>(),
+                "whiskers zeroed on the ground (motors off, at rest)"
+            );
+        }
+        let mut angles = WhiskerAngles::default();
+        let mut any = false;
+        for (i, th) in raw.iter().enumerate().take(self.n_slots) {
+            if let Some(th) = th {
+                angles.theta[i] = Some(th - self.ground.offset(i));
+                any = true;
             }
         }
         if !any || self.s.assume_no_touch || !self.usable() {

@@ -90,12 +90,14 @@ fn encoder_round_trips_through_the_rotor_model_and_b_to_theta() {
     a.theta[2] = Some(Vector2::new(0.1, -0.2));
     let c = enc.whiskers(&a);
     let mut p = Pipeline::new(&cfg, &[[0.01, -0.02]; 4]).unwrap();
-    let th = Pipeline::theta(&p.slots[2], &c.readings()[0]).unwrap();
+    let slot = &p.slots[2];
+    let th =
+        lstm_source::reading_theta(&c.readings()[0], slot.polarity, &p.whisker_offset(2)).unwrap();
     assert!((th - Vector2::new(0.1, -0.2)).norm() < 1e-6, "{th}");
     // Bad status bits make the reading unusable.
     let mut r = c.readings()[0];
     r.status = whisker_status::OK | whisker_status::OUTLIER;
-    assert!(Pipeline::theta(&p.slots[2], &r).is_none());
+    assert!(lstm_source::reading_theta(&r, slot.polarity, &p.whisker_offset(2)).is_none());
     p.flush();
 }
 
@@ -373,4 +375,92 @@ fn whisker_to_estimate_latency_is_window_plus_tick_spacing() {
         let (p50, p99) = (quantile(&lat, 0.5), quantile(&lat, 0.99));
         assert!(p50 <= p99 && p99 <= period + window + 7_000, "{p50} {p99}");
     }
+}
+
+/// The pipeline zeroes the whiskers while the vehicle stands with its motors off
+/// (`ground_zero`): the offsets it finds are the encoded ones (f32 field quantisation only),
+/// exactly one ground segment is counted, and the offsets freeze when the motors spin up,
+/// whatever the rods read in flight.
+#[test]
+fn whiskers_are_zeroed_on_the_ground_and_frozen_at_spin_up() {
+    let cfg = config("");
+    let offsets = [[0.03, -0.02], [-0.01, 0.015], [0.0, 0.04], [0.02, 0.02]];
+    let enc = Encoder::new(&cfg, &offsets);
+    let mut p = Pipeline::new(&cfg, &[]).unwrap();
+    let at_rest = crate::estimator::Odometry {
+        p_w: Vector3::zeros(),
+        q_wb: nalgebra::UnitQuaternion::identity(),
+        v_w: Vector3::zeros(),
+        omega_b: Vector3::zeros(),
+    };
+    let level = |th: f64| {
+        let mut a = WhiskerAngles::default();
+        for x in a.theta.iter_mut().take(4) {
+            *x = Some(Vector2::new(th, -th));
+        }
+        enc.whiskers(&a)
+    };
+    let weight = cfg.vehicle.mass * cfg.vehicle.gravity;
+    let push = |p: &mut Pipeline, t_us: u64, f_cmd: f64, th: f64| {
+        let u = ControlInput {
+            f_cmd,
+            tau_cmd_b: Vector3::zeros(),
+        };
+        p.push(
+            t_us,
+            Input {
+                t_us,
+                kind: InputKind::Motors(enc.motors(&u)),
+            },
+        );
+        p.push(
+            t_us + 1,
+            Input {
+                t_us: t_us + 1,
+                kind: InputKind::Odometry(at_rest),
+            },
+        );
+        p.push(
+            t_us + 2,
+            Input {
+                t_us: t_us + 2,
+                kind: InputKind::Whiskers(level(th)),
+            },
+        );
+    };
+    // 1 s on the ground, motors off, still air.
+    for k in 0..50 {
+        push(&mut p, k * 20_000, 0.0, 0.0);
+    }
+    p.flush();
+    assert_eq!(p.counters().ground_zeros, 1);
+    for (i, o) in offsets.iter().enumerate() {
+        let got = p.whisker_offset(i);
+        assert!(
+            (got - Vector2::from(*o)).norm() < 1e-6,
+            "{i}: {got} vs {o:?}"
+        );
+    }
+    // Motors up (hover thrust) and the rods deflected by wash: the offsets stay.
+    for k in 50..100 {
+        push(&mut p, k * 20_000, weight, 0.1);
+    }
+    p.flush();
+    assert_eq!(p.counters().ground_zeros, 1);
+    for (i, o) in offsets.iter().enumerate() {
+        assert!(
+            (p.whisker_offset(i) - Vector2::from(*o)).norm() < 1e-6,
+            "{i}"
+        );
+    }
+    // Disabled: the calibrated offsets are kept.
+    let mut off = config("");
+    off.daemon.ground_zero_s = 0.0;
+    let mut p = Pipeline::new(&off, &[[0.5, 0.5]; 4]).unwrap();
+    for k in 0..50 {
+        push(&mut p, k * 20_000, 0.0, 0.0);
+    }
+    p.flush();
+    assert_eq!(p.counters().ground_zeros, 0);
+    assert_eq!(p.whisker_offset(0), Vector2::new(0.5, 0.5));
 }

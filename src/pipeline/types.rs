@@ -264,4 +264,6 @@ pub struct PipelineCounters {
     pub estimates: u64,
     /// Whisker cycles where the LSTM source lacked an input and the whisker model was used.
     pub lstm_fallbacks: u64,
+    /// On-ground whisker zeros applied (one per ground segment, `ground_zero`).
+    pub ground_zeros: u64,
 }

@@ -74,10 +74,6 @@ pub struct AblationOptions {
     pub wind_on: f64,
     /// Touch force above which a phase has contact \[N\].
     pub touch_on: f64,
-    /// Take the whisker offsets from the first this many seconds of each recording's own
-    /// WHISKER_RAW readings (on the ground before take-off, the paper's "initial
-    /// calibration of offset angles"); `None`: the offsets given.
-    pub ground_offsets_s: Option<f64>,
 }
 
 impl Default for AblationOptions {
@@ -86,7 +82,6 @@ impl Default for AblationOptions {
             settle_s: 3.0,
             wind_on: 1.0,
             touch_on: 0.05,
-            ground_offsets_s: Some(0.8),
         }
     }
 }
@@ -214,61 +209,15 @@ pub struct FileAblation {
     pub errors: Vec<PhaseErrors>,
 }
 
-/// Offset angles `[θx, θy]` per configured whisker: the mean deflection of the daemon's
-/// own WHISKER_RAW readings (`eq:from_b_to_theta` with the configured polarity) over the
-/// first `seconds` of readings, as `whiskerd calibrate` does on the ground. A whisker
-/// without a reading there gets 0.
-pub fn ground_offsets(cfg: &Config, records: &[Record], seconds: f64) -> Vec<[f64; 2]> {
-    let own = cfg.daemon.component_id;
-    let mut sum = vec![(nalgebra::Vector2::zeros(), 0usize); cfg.whiskers.len()];
-    let mut first: Option<u64> = None;
-    for r in records {
-        let crate::dialect::MavMessage::WHISKER_RAW(m) = &r.message else {
-            continue;
-        };
-        if r.header.component_id != own {
-            continue;
-        }
-        let t0 = *first.get_or_insert(m.time_usec);
-        if m.time_usec.saturating_sub(t0) as f64 > seconds * 1e6 {
-            break;
-        }
-        let Some(i) = cfg.whiskers.iter().position(|w| w.id == m.sensor_id) else {
-            continue;
-        };
-        let b = Vector3::new(f64::from(m.bx), f64::from(m.by), f64::from(m.bz));
-        if let Ok(th) = crate::model::field_to_angles(&b, cfg.whiskers[i].magnet) {
-            sum[i].0 += th;
-            sum[i].1 += 1;
-        }
-    }
-    sum.iter()
-        .map(|(s, n)| {
-            if *n == 0 {
-                [0.0; 2]
-            } else {
-                [s.x / *n as f64, s.y / *n as f64]
-            }
-        })
-        .collect()
-}
-
-/// Replays `records` once per variant of `cfg` (offsets from the ground readings when
-/// [`AblationOptions::ground_offsets_s`] is set, else `offsets`).
+/// Replays `records` once per variant of `cfg`, with the calibrated `offsets` re-zeroed on
+/// the ground before take-off by the pipeline (`daemon.ground_zero_s`, the paper's "initial
+/// calibration of offset angles", in every variant).
 pub fn ablate_records(
     cfg: &Config,
     offsets: &[[f64; 2]],
     records: &[Record],
     o: &AblationOptions,
 ) -> Result<Vec<PhaseErrors>, ReplayError> {
-    let ground;
-    let offsets = match o.ground_offsets_s {
-        Some(s) => {
-            ground = ground_offsets(cfg, records, s);
-            &ground[..]
-        }
-        None => offsets,
-    };
     let mut out = Vec::with_capacity(VARIANTS.len());
     for v in VARIANTS {
         let c = variant_config(cfg, v).expect("a listed variant");

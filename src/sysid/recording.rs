@@ -10,9 +10,10 @@
 //!   configured PWM range of each rotor ([`RotorModel::throttle_from_pwm`]);
 //! - whisker angles θ from the nearest whisker cycle within half a sample period
 //!   (`eq:from_b_to_theta` with the configured magnet polarity), zeroed by the mean θ
-//!   measured on the ground with the motors off before take-off (as the sensor driver's
-//!   offset calibration does). Without such a segment the configured offsets apply, or
-//!   none, and the report says so;
+//!   measured on the ground with the motors off before take-off, by the pipeline's own
+//!   rule ([`GroundZero`], `daemon.ground_zero_s`), so identification, replay and flight
+//!   see the same θ. Without such a segment the configured offsets apply, or none, and the
+//!   report says so;
 //! - acceleration by differentiating the velocity ([`Flight::new`]).
 //!
 //! One file is one flight. Samples without fresh odometry or motor outputs are dropped and
@@ -23,7 +24,7 @@ use crate::config::Config;
 use crate::model::RotorModel;
 use crate::pipeline::frontend::Frontend;
 use crate::pipeline::lstm_source::reading_theta;
-use crate::pipeline::{Input, InputKind, WhiskerCycle};
+use crate::pipeline::{GroundZero, Input, InputKind, WhiskerCycle};
 use crate::record::Record;
 use nalgebra::{Vector2, Vector3};
 use std::fmt;
@@ -178,7 +179,6 @@ pub fn flight_from_records(
     let mut motors: Option<(u64, [f64; MAX_ROTORS])> = None;
     let mut motors_ok = true;
     let mut last_t: Option<u64> = None;
-    let mut airborne_since: Option<u64> = None;
     let t0 = inputs.first().map_or(0, |i| i.t_us);
     for input in &inputs {
         match &input.kind {
@@ -209,10 +209,6 @@ pub fn flight_from_records(
                     continue;
                 }
                 last_t = Some(input.t_us);
-                let mean_u = u[..n_rotors].iter().sum::<f64>() / n_rotors.max(1) as f64;
-                if airborne_since.is_none() && mean_u > 0.05 {
-                    airborne_since = Some(input.t_us);
-                }
                 let k = cycles.partition_point(|(t, _)| *t < input.t_us);
                 let near = [k.checked_sub(1), Some(k)]
                     .into_iter()
@@ -243,44 +239,50 @@ pub fn flight_from_records(
         }
     }
 
-    // The whisker zero: mean θ over the motors-off cycles before take-off.
-    let first_motors = inputs
-        .iter()
-        .find(|i| matches!(i.kind, InputKind::Motors(_)))
-        .map_or(u64::MAX, |i| i.t_us);
-    let ground: Vec<&Vec<Vector2<f64>>> = match airborne_since {
-        Some(end) if opt.calibrate_on_ground => cycles
-            .iter()
-            .filter(|(t, _)| *t >= first_motors && *t < end)
-            .map(|(_, th)| th)
-            .collect(),
-        _ => Vec::new(),
-    };
-    let zero: Option<Vec<[f64; 2]>> = if ground.len() >= 10 {
-        let mut z = vec![[0.0; 2]; cfg.whiskers.len()];
-        let mut ok = true;
-        for (k, zk) in z.iter_mut().enumerate() {
-            let vals: Vec<&Vector2<f64>> = ground
-                .iter()
-                .map(|th| &th[k])
-                .filter(|v| v.iter().all(|x| x.is_finite()))
-                .collect();
-            if vals.len() < 10 {
-                ok = false;
-                break;
+    // The whisker zero: the pipeline's on-ground zero as it stood when the motors first
+    // spun up after it was applied (a landing at the end would zero again).
+    let mut ground = GroundZero::new(cfg, &[]);
+    let mut zero: Option<(u32, Vec<[f64; 2]>)> = None;
+    let n_whiskers = cfg.whiskers.len().min(crate::estimator::MAX_WHISKERS);
+    let thrust_on = crate::pipeline::ground_zero::MOTORS_OFF_WEIGHT_FRACTION
+        * cfg.vehicle.mass
+        * cfg.vehicle.gravity;
+    let zeroing = opt.calibrate_on_ground && ground.enabled();
+    for input in inputs.iter().take_while(|_| zeroing) {
+        match &input.kind {
+            InputKind::Motors(m) => {
+                let ch: Vec<f64> = m.pwm_us.iter().map(|p| f64::from(*p)).collect();
+                let Ok(out) = rotors.mix_channels(&ch) else {
+                    continue;
+                };
+                let cycles = ground.segment_cycles();
+                ground.on_control(input.t_us, out.input.f_cmd);
+                if ground.segments() > 0 && out.input.f_cmd >= thrust_on {
+                    // The motors spun up: the zero of the segment that just ended.
+                    let z = (0..n_whiskers)
+                        .map(|i| ground.offset(i).into())
+                        .collect::<Vec<[f64; 2]>>();
+                    zero = Some((cycles, z));
+                    break;
+                }
             }
-            let m = vals.iter().copied().sum::<Vector2<f64>>() / vals.len() as f64;
-            *zk = [m.x, m.y];
+            InputKind::Odometry(o) => ground.on_odometry(&o.v_w),
+            InputKind::Whiskers(c) => {
+                let th = cycle_theta(cfg, c);
+                let mut raw = [None; crate::estimator::MAX_WHISKERS];
+                for (r, t) in raw.iter_mut().zip(&th) {
+                    *r = Some(*t);
+                }
+                ground.on_cycle(input.t_us, &raw);
+            }
+            InputKind::Imu(_) => {}
         }
-        ok.then_some(z)
-    } else {
-        None
-    };
+    }
     let (subtract, zero_kind) = match zero {
-        Some(z) => (
+        Some((cycles, z)) => (
             z.clone(),
             WhiskerZero::OnGround {
-                cycles: ground.len(),
+                cycles: cycles as usize,
                 offsets: z,
             },
         ),
