@@ -92,7 +92,8 @@ pub struct Truth {
     /// (`eq:rel_airflow_in_body`).
     pub v_air_b: Vector3<f64>,
     /// Total aerodynamic force (isotropic + rotor drag) NED [N] (`f_drag` of
-    /// `eq:mav_dynamic_model`, with the truth's richer model).
+    /// `eq:mav_dynamic_model`, with the truth's richer model: distributed over the frame,
+    /// each part with its local airflow, see [`crate::aero`]).
     pub f_drag_w: Vector3<f64>,
     /// Its isotropic part (`eq:drag_force`) NED [N].
     pub f_drag_iso_w: Vector3<f64>,

@@ -7,18 +7,21 @@
 //!   ṗ_w = v_w
 //!   q̇   = ½ q ⊗ (0, ω_b)
 //!   m v̇_w = R(q) (−e3 Σ T_i) + m g e3 + f_aero_w + f_touch_w
-//!   J ω̇_b = Σ r_i × (−e3 T_i) + e3 Σ s_i k_m,i T_i − ω_b × J ω_b
+//!   J ω̇_b = Σ r_i × (−e3 T_i) + e3 Σ s_i k_m,i T_i + τ_aero_b − ω_b × J ω_b
 //!   τ_m ṅ_i = n_ss(u_i) − n_i,          T_i = T_max,i n_i²
 //! ```
 //!
-//! where `f_aero_w` is the isotropic drag of `eq:drag_force` plus rotor drag (see
-//! [`crate::aero`]), evaluated with the wind at the vehicle's position at each RK4 stage,
-//! and `s_i = ±1` the reaction-torque sign of the rotor's spin. The truth parameters come
+//! where `f_aero_w` is the isotropic drag of `eq:drag_force` plus rotor drag and `τ_aero_b`
+//! their moment about the CoM (see [`crate::aero`]): the isotropic drag is distributed
+//! over the central body and the rotor units, the rotor drag acts at each hub with that
+//! rotor's thrust, each with the local airflow (the wind sampled at the point, minus the
+//! point's velocity `v + R (ω × r)`) at each RK4 stage; `s_i = ±1` is the reaction-torque
+//! sign of the rotor's spin. The truth parameters come
 //! from the vehicle config (`whiskerd::config::Config`) with a scenario's `[truth]`
 //! overrides applied, so the simulated vehicle can differ from what the controller and the
 //! estimator believe (thrust-curve error, drag coefficients, rotor drag, motor lag).
 
-use crate::aero::{AeroForce, AeroParams};
+use crate::aero::{default_drag_points, AeroForce, AeroParams, FrameState};
 use crate::motor;
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
@@ -53,6 +56,13 @@ pub struct TruthConfig {
     /// thrust this is PX4's MCOEF ≈ 0.1 /s.
     #[serde(default = "default_rotor_drag")]
     pub rotor_drag: f64,
+    /// Share of the isotropic drag (μ1, μ2) that acts on the central body [-]; the rest is
+    /// split equally over the rotor units at their hubs (see [`crate::aero`]). Default 0.4:
+    /// of a guarded hexarotor's frontal area the central body (battery, electronics, top
+    /// plate) is about two fifths, the six motor/arm/guard/propeller units the rest. 1 puts
+    /// all isotropic drag at the CoM.
+    #[serde(default = "default_body_drag_share")]
+    pub body_drag_share: f64,
     /// Motor (rotor speed) time constant τ_m [s]. Default 0.02 s.
     #[serde(default = "default_motor_tau")]
     pub motor_time_constant: f64,
@@ -72,6 +82,9 @@ fn default_rotor_drag() -> f64 {
 fn default_motor_tau() -> f64 {
     0.02
 }
+fn default_body_drag_share() -> f64 {
+    0.4
+}
 
 impl Default for TruthConfig {
     fn default() -> Self {
@@ -82,6 +95,7 @@ impl Default for TruthConfig {
             mu1: None,
             mu2: None,
             rotor_drag: default_rotor_drag(),
+            body_drag_share: default_body_drag_share(),
             motor_time_constant: default_motor_tau(),
             mass: None,
             inertia_scale: 1.0,
@@ -129,6 +143,12 @@ impl TruthConfig {
             nonneg("mu2", x)?;
         }
         nonneg("rotor_drag", self.rotor_drag)?;
+        if !(self.body_drag_share.is_finite() && (0.0..=1.0).contains(&self.body_drag_share)) {
+            return Err((
+                "truth.body_drag_share".into(),
+                format!("must be within [0, 1], got {}", self.body_drag_share),
+            ));
+        }
         pos("motor_time_constant", self.motor_time_constant)?;
         if let Some(m) = self.mass {
             pos("mass", m)?;
@@ -202,7 +222,7 @@ impl VehicleParams {
             key: "vehicle.inertia".into(),
             message: "is singular".into(),
         })?;
-        let rotors = cfg
+        let rotors: Vec<RotorParams> = cfg
             .rotors
             .iter()
             .map(|r| RotorParams {
@@ -217,6 +237,7 @@ impl VehicleParams {
                 time_constant: truth.motor_time_constant,
             })
             .collect();
+        let hubs: Vec<Vector3<f64>> = rotors.iter().map(|r| r.position_b).collect();
         Ok(Self {
             mass: truth.mass.unwrap_or(cfg.vehicle.mass),
             inertia,
@@ -227,6 +248,7 @@ impl VehicleParams {
                 mu1: truth.mu1.unwrap_or(cfg.drag.mu1),
                 mu2: truth.mu2.unwrap_or(cfg.drag.mu2),
                 k_rotor_drag: truth.rotor_drag,
+                drag_points: default_drag_points(&hubs, truth.body_drag_share),
             },
         })
     }
@@ -305,6 +327,8 @@ pub struct Evaluation {
     pub f_touch_w: Vector3<f64>,
     /// Rotor torque (thrust moments + reaction) in body FRD [N m].
     pub tau_rotors_b: Vector3<f64>,
+    /// Aerodynamic moment about the CoM in body FRD [N m] (also in `aero.tau_b`).
+    pub tau_aero_b: Vector3<f64>,
     /// CoM acceleration [m/s², NED].
     pub a_w: Vector3<f64>,
     /// Angular acceleration in body FRD [rad/s²].
@@ -368,6 +392,7 @@ impl VehicleParams {
         let q = UnitQuaternion::from_quaternion(x.q);
         let nr = self.n_rotors();
         let mut thrust = [0.0; MAX_ROTORS];
+        let mut hubs = [Vector3::zeros(); MAX_ROTORS];
         let mut dn = [0.0; MAX_ROTORS];
         let mut thrust_total = 0.0;
         let mut tau = Vector3::zeros();
@@ -375,6 +400,7 @@ impl VehicleParams {
             let n = x.n[i].max(0.0);
             let ti = r.thrust_max * n * n;
             thrust[i] = ti;
+            hubs[i] = r.position_b;
             thrust_total += ti;
             // r × (0, 0, −T) = (−r_y T, r_x T, 0); reaction torque about z_B.
             tau += Vector3::new(
@@ -384,16 +410,23 @@ impl VehicleParams {
             );
             dn[i] = (motor::steady_speed(u[i], r.curve_factor) - x.n[i]) / r.time_constant;
         }
-        let _ = nr;
         let v_wind_w = env.wind_w(&x.p, t);
         let v_air_w = v_wind_w - x.v;
-        let aero = self.aero.force(&v_air_w, &q, thrust_total);
+        let frame = FrameState {
+            p_w: x.p,
+            v_w: x.v,
+            q_bw: q,
+            omega_b: x.w,
+            rotors_b: &hubs[..nr],
+            thrust: &thrust[..nr],
+        };
+        let aero = self.aero.force(&frame, |p| env.wind_w(p, t));
         let f_touch_w = env.f_touch_w(t);
         let f_thrust_w = q.transform_vector(&Vector3::new(0.0, 0.0, -thrust_total));
         let a_w = (f_thrust_w + aero.total_w() + f_touch_w) / self.mass
             + Vector3::new(0.0, 0.0, self.gravity);
         let jw = self.inertia * x.w;
-        let alpha_b = self.inertia_inv * (tau - x.w.cross(&jw));
+        let alpha_b = self.inertia_inv * (tau + aero.tau_b - x.w.cross(&jw));
         let dq = x.q * Quaternion::from_parts(0.0, x.w) * 0.5;
         let eval = Evaluation {
             thrust,
@@ -403,6 +436,7 @@ impl VehicleParams {
             aero,
             f_touch_w,
             tau_rotors_b: tau,
+            tau_aero_b: aero.tau_b,
             a_w,
             alpha_b,
         };
@@ -537,6 +571,44 @@ pub(crate) mod tests {
         assert!(s.v_w.norm() < 1e-9 && s.omega_b.norm() < 1e-9);
     }
 
+    /// Uniform wind.
+    struct Steady(Vector3<f64>);
+    impl Surroundings for Steady {
+        fn wind_w(&self, _p: &Vector3<f64>, _t: f64) -> Vector3<f64> {
+            self.0
+        }
+        fn f_touch_w(&self, _t: f64) -> Vector3<f64> {
+            Vector3::zeros()
+        }
+    }
+
+    #[test]
+    fn aero_moment_acts_on_the_rigid_body() {
+        // Hovering level at the hover rotor speed in a uniform 3 m/s wind from the south
+        // (blowing north, +x_B): the force is the lumped model's, the isotropic drag has no
+        // moment (centre of pressure at the CoM) and the rotor drag at the hubs, 3 cm above
+        // the CoM, pitches the nose down: τ_y = −0.03 · k_rd T 3 m/s, and J ω̇ = τ.
+        let cfg = shipped_config();
+        let p = VehicleParams::from_config(&cfg, &TruthConfig::default()).unwrap();
+        let w = p.mass * p.gravity;
+        let x = w / (6.0 * 5.5);
+        let mut s = VehicleState::at_rest(Vector3::new(0.0, 0.0, -2.0), 0.0);
+        s.rotor_speed[..6].fill(x.sqrt());
+        let wind = Vector3::new(3.0, 0.0, 0.0);
+        let e = p.evaluate(0.0, &s, &[0.0; MAX_ROTORS], &Steady(wind));
+        let lumped = p.aero.lumped_force(&wind, &s.q_bw, e.thrust_total);
+        assert!((e.aero.total_w() - lumped.total_w()).norm() < 1e-12);
+        let tau_y = -0.03 * 0.01 * w * 3.0;
+        assert!(
+            (e.tau_aero_b - Vector3::new(0.0, tau_y, 0.0)).norm() < 1e-12,
+            "{:?}",
+            e.tau_aero_b
+        );
+        let alpha = p.inertia_inv * (e.tau_rotors_b + e.tau_aero_b);
+        assert!((e.alpha_b - alpha).norm() < 1e-12);
+        assert!(e.alpha_b.y < -0.2, "{:?}", e.alpha_b);
+    }
+
     #[test]
     fn rotor_geometry_signs_in_frd() {
         // Motor 1 sits on the right arm (+y): more thrust there rolls left (negative
@@ -613,6 +685,7 @@ pub(crate) mod tests {
             mu1: 0.0,
             mu2: 0.0,
             k_rotor_drag: 0.0,
+            drag_points: Vec::new(),
         };
         let mut s = VehicleState::at_rest(Vector3::new(1.0, 2.0, -3.0), 0.4);
         s.v_w = Vector3::new(1.5, -0.7, 0.2);
