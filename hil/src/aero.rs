@@ -286,7 +286,10 @@ mod tests {
         let f = p.force(&x, |_| wind);
         let total: f64 = thrust.iter().sum();
         let lumped = p.lumped_force(&(wind - v_w), &q, total);
-        assert!((f.f_iso_w - lumped.f_iso_w).norm() < 1e-12, "{f:?} {lumped:?}");
+        assert!(
+            (f.f_iso_w - lumped.f_iso_w).norm() < 1e-12,
+            "{f:?} {lumped:?}"
+        );
         assert!((f.f_rotor_w - lumped.f_rotor_w).norm() < 1e-12);
         assert!((f.total_w() - lumped.total_w()).norm() < 1e-12);
         // The isotropic drag's moment vanishes (centre of pressure at the CoM); each rotor's
@@ -297,7 +300,11 @@ mod tests {
             .zip(thrust)
             .map(|(r, t)| r.cross(&(Vector3::new(v_b.x, v_b.y, 0.0) * (0.01 * t))))
             .sum();
-        assert!((f.tau_b - tau_rd).norm() < 1e-12, "{:?} vs {tau_rd:?}", f.tau_b);
+        assert!(
+            (f.tau_b - tau_rd).norm() < 1e-12,
+            "{:?} vs {tau_rd:?}",
+            f.tau_b
+        );
         assert!(tau_rd.norm() > 1e-3);
     }
 

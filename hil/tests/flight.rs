@@ -192,9 +192,14 @@ fn holds_position_in_a_blower_jet() {
     eprintln!("blower: steady err {err:.4} wind {wind:.3} drag {drag:?}");
     assert!(err < 0.05, "steady error {err}");
     assert!((wind - 3.6).abs() < 0.05, "wind at CoM {wind}");
-    // Isotropic drag at 3.6 m/s: 0.2·3.6 + 0.07·3.6² = 1.627 N, plus rotor drag
-    // 0.01 · 12.85 · 3.6 ≈ 0.46 N, pushing east.
-    assert!(drag.y > 1.9 && drag.y < 2.3, "drag {drag:?}");
+    // The lumped model at the CoM's 3.6 m/s would give isotropic 0.2·3.6 + 0.07·3.6² =
+    // 1.627 N plus rotor drag 0.01 · 12.85 · 3.6 ≈ 0.46 N = 2.09 N east. The jet (half-width
+    // 0.4 m at 4 m from the nozzle) is narrower than the frame: the four rotors 0.22 m off
+    // its axis see ~82 % of the centreline speed, so the distributed truth (40 % of the
+    // isotropic drag on the central body, 10 % on each rotor unit, rotor drag per rotor)
+    // is about 1.84 N, still pushing east.
+    assert!(drag.y > 1.75 && drag.y < 1.95, "drag {drag:?}");
+    assert!(drag.x.abs() < 0.02 && drag.z.abs() < 0.1, "drag {drag:?}");
 }
 
 #[test]
