@@ -9,24 +9,12 @@ const USAGE: &str = "usage: whiskerd run --config FILE | replay FILE.tlog... [--
              | sysid drag|whiskers|thrust FILE.tlog... [--config FILE] [--write-config OUT] [--thrust-scale S]\n       \
              | export FILE.tlog --csv DIR | check-config FILE | sensors --config FILE | calibrate --config FILE [--out FILE]";
 
-/// `-h`/`--help` anywhere, or `whiskerd help`: the usage on stdout and success.
-/// Errors are printed as their chain of causes (`{:#}`), without a backtrace even when
-/// `RUST_BACKTRACE` is set, and exit with failure.
+/// `whiskerd --help` prints [`USAGE`]; errors print their cause chain ([`whiskerd::cli`]).
 fn main() -> std::process::ExitCode {
     let args: Vec<String> = std::env::args().collect();
-    if args.get(1).map(String::as_str) == Some("help")
-        || args.iter().skip(1).any(|a| a == "-h" || a == "--help")
-    {
-        println!("{USAGE}");
-        return std::process::ExitCode::SUCCESS;
-    }
-    match run(&args) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("whiskerd: error: {e:#}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    whiskerd::cli::main("whiskerd", USAGE, args.get(1..).unwrap_or(&[]), || {
+        run(&args)
+    })
 }
 
 /// The command named by `args[1]`.

@@ -340,23 +340,10 @@ fn print_estimate(r: &whiskerd::pipeline::Report, truth: Option<&hil::sim::Truth
     );
 }
 
-/// `-h`/`--help` anywhere, or `hil help`: the usage on stdout and success. Errors are
-/// printed as their chain of causes, without a backtrace even when `RUST_BACKTRACE` is set.
+/// `hil --help` prints [`USAGE`]; errors print their cause chain ([`whiskerd::cli`]).
 fn main() -> std::process::ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    if args.first().map(String::as_str) == Some("help")
-        || args.iter().any(|a| a == "-h" || a == "--help")
-    {
-        println!("{USAGE}");
-        return std::process::ExitCode::SUCCESS;
-    }
-    match run(&args) {
-        Ok(()) => std::process::ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("hil: error: {e:#}");
-            std::process::ExitCode::FAILURE
-        }
-    }
+    whiskerd::cli::main("hil", USAGE, &args, || run(&args))
 }
 
 /// The command named by `args[0]`.
