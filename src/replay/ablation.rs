@@ -27,7 +27,6 @@
 
 use super::{run_records, ReplayError, ReplayRun, TruthSample};
 use crate::config::Config;
-use crate::pipeline::health;
 use crate::record::Record;
 use nalgebra::Vector3;
 use std::fmt::Write as _;
@@ -160,15 +159,11 @@ pub fn phase_errors(run: &ReplayRun, o: &AblationOptions) -> PhaseErrors {
     }
     let settle_us = (o.settle_s * 1e6) as u64;
     let reports = run.reports();
-    let Some(start_down) = reports
-        .iter()
-        .find(|r| r.health & health::FILTER_OK != 0)
-        .map(|r| r.estimate.p_w.z)
-    else {
+    let Some(start_down) = super::start_down(&reports) else {
         return out;
     };
     for r in &reports {
-        if r.health & health::FILTER_OK == 0 || start_down - r.estimate.p_w.z < 0.5 {
+        if !super::airborne_ok(r, start_down) {
             continue;
         }
         let i = tr.partition_point(|x| x.t_us <= r.t_us);

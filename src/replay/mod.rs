@@ -201,8 +201,26 @@ pub fn read_files(files: &[PathBuf]) -> Result<Vec<Record>, ReplayError> {
 /// The quantities compared with truth.
 pub const QUANTITIES: [&str; 4] = ["v_air_b", "v_wind_w", "f_drag_w", "f_touch_w"];
 
-/// RMSE per quantity ([`QUANTITIES`] order) and axis over estimates with FILTER_OK in
-/// `[from_us, to_us)`; `None` without truth or estimates there. Truth is interpolated
+/// Height above where the filter started from which an estimate counts as flight [m].
+pub const AIRBORNE_HEIGHT_M: f64 = 0.5;
+
+/// The down position of the first estimate with FILTER_OK (where the filter started,
+/// normally on the ground before take-off).
+pub fn start_down(reports: &[Report]) -> Option<f64> {
+    reports.iter().find(|r| r.is_ok()).map(|r| r.estimate.p_w.z)
+}
+
+/// Whether an estimate counts in the error statistics: FILTER_OK and airborne, at least
+/// [`AIRBORNE_HEIGHT_M`] above `start_down`. On the ground the ground's reaction is a real
+/// contact force that the simulator's `f_touch` leaves out, so ground time would count as
+/// touch error.
+pub fn airborne_ok(r: &Report, start_down: f64) -> bool {
+    r.is_ok() && start_down - r.estimate.p_w.z >= AIRBORNE_HEIGHT_M
+}
+
+/// RMSE per quantity ([`QUANTITIES`] order) and axis over the airborne estimates with
+/// FILTER_OK ([`airborne_ok`]) in `[from_us, to_us)`; `None` without truth or estimates
+/// there. Truth is interpolated
 /// linearly to the estimate times.
 pub fn rmse(run: &ReplayRun, from_us: u64, to_us: u64) -> Option<([[f64; 3]; 4], usize)> {
     let tr = &run.truth;
@@ -211,8 +229,10 @@ pub fn rmse(run: &ReplayRun, from_us: u64, to_us: u64) -> Option<([[f64; 3]; 4],
     }
     let mut sum = [[0.0; 3]; 4];
     let mut n = 0usize;
-    for r in run.reports() {
-        if !r.is_ok() || r.t_us < from_us || r.t_us >= to_us {
+    let reports = run.reports();
+    let start = start_down(&reports)?;
+    for r in reports {
+        if !airborne_ok(&r, start) || r.t_us < from_us || r.t_us >= to_us {
             continue;
         }
         let Some((a, b, w)) = truth_around(tr, r.t_us) else {
@@ -426,7 +446,11 @@ pub fn format_latency(l: &Latency) -> String {
 
 /// Formats an RMSE table.
 pub fn format_rmse(table: &[[f64; 3]; 4], n: usize) -> String {
-    let mut s = format!("RMSE over {n} estimates      x/n      y/e      z/d\n");
+    let mut s = format!("RMSE over {n} airborne estimates with FILTER_OK:\n");
+    s.push_str(&format!(
+        "{:24}{:>8} {:>8} {:>8}\n",
+        "", "x/n", "y/e", "z/d"
+    ));
     for (q, row) in QUANTITIES.iter().zip(table) {
         let unit = if q.starts_with('f') { "N  " } else { "m/s" };
         s.push_str(&format!(
