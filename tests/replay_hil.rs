@@ -62,4 +62,37 @@ fn replay_of_a_fast_mode_recording_tracks_the_truth() {
     }
     assert!(hover[1][2] < 1.2 && wind[1][2] < 1.2, "vertical wind");
     assert!(hover[3][2] < 1.7 && wind[3][2] < 1.7, "vertical touch");
+
+    // The estimate CSV carries the truth interpolated to each estimate: the touch error
+    // recomputed from it over the blower window is the replay's own RMSE.
+    let csv = std::env::temp_dir().join(format!("whiskerd-replay-hil-{}.csv", std::process::id()));
+    whiskerd::replay::write_csv(&run, &csv).unwrap();
+    let text = std::fs::read_to_string(&csv).unwrap();
+    let _ = std::fs::remove_file(&csv);
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let (c_t, c_h) = (col("time_us"), col("health"));
+    let (c_est, c_truth) = (col("f_touch_w_n"), col("truth_f_touch_w_n"));
+    assert_eq!(header.len(), 3 + 5 * 6 + 4 * 3);
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    assert_eq!(rows.len(), reports.len());
+    let (mut sum, mut k) = (0.0, 0usize);
+    for r in &rows {
+        let t: u64 = r[c_t].parse().unwrap();
+        let h: u32 = r[c_h].parse().unwrap();
+        if t < t_of(25.0) || t >= t_of(35.0) || h & whiskerd::pipeline::health::FILTER_OK == 0 {
+            continue;
+        }
+        let e: f64 = r[c_est].parse::<f64>().unwrap() - r[c_truth].parse::<f64>().unwrap();
+        sum += e * e;
+        k += 1;
+    }
+    assert_eq!(k, m);
+    let from_csv = (sum / k as f64).sqrt();
+    assert!(
+        (from_csv - wind[3][0]).abs() < 1e-9,
+        "{from_csv} vs {}",
+        wind[3][0]
+    );
 }

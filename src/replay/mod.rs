@@ -259,7 +259,8 @@ pub fn rmse(run: &ReplayRun, from_us: u64, to_us: u64) -> Option<([[f64; 3]; 4],
     Some((sum.map(|q| q.map(|s| (s / n as f64).sqrt())), n))
 }
 
-/// Writes the estimate CSV (one row per estimate, truth interpolated where present).
+/// Writes the estimate CSV: one row per estimate (mean and variance per axis), and with
+/// simulator truth in the recording its values interpolated to the estimate (`truth_…`).
 pub fn write_csv(run: &ReplayRun, path: &Path) -> Result<(), ReplayError> {
     let io = |source| ReplayError::Io {
         path: path.to_path_buf(),
@@ -283,6 +284,15 @@ pub fn write_csv(run: &ReplayRun, path: &Path) -> Result<(), ReplayError> {
         header.extend(axes(n));
         header.extend(axes(n).map(|a| format!("{a}_var")));
     }
+    // Simulator truth (WHISKER_SIM_TRUTH) interpolated to the estimate time; the columns
+    // exist only when the recording has truth, and are empty outside its span.
+    let truth_names = ["v_wind_w", "v_air_b", "f_drag_w", "f_touch_w"];
+    let with_truth = run.truth.len() >= 2;
+    if with_truth {
+        for n in truth_names {
+            header.extend(axes(n).map(|a| format!("truth_{a}")));
+        }
+    }
     writeln!(w, "{}", header.join(",")).map_err(io)?;
     for r in run.reports() {
         let e = &r.estimate;
@@ -300,6 +310,22 @@ pub fn write_csv(run: &ReplayRun, path: &Path) -> Result<(), ReplayError> {
         ] {
             row.extend(q.mean.iter().map(|x| x.to_string()));
             row.extend(q.cov.diagonal().iter().map(|x| x.to_string()));
+        }
+        if with_truth {
+            match truth_around(&run.truth, r.t_us) {
+                Some((a, b, wt)) => {
+                    let lerp = |x: &Vector3<f64>, y: &Vector3<f64>| x + (y - x) * wt;
+                    for v in [
+                        lerp(&a.v_wind_w, &b.v_wind_w),
+                        lerp(&a.v_air_b, &b.v_air_b),
+                        lerp(&a.f_drag_w, &b.f_drag_w),
+                        lerp(&a.f_touch_w, &b.f_touch_w),
+                    ] {
+                        row.extend(v.iter().map(|x| x.to_string()));
+                    }
+                }
+                None => row.extend(std::iter::repeat_n(String::new(), 12)),
+            }
         }
         writeln!(w, "{}", row.join(",")).map_err(io)?;
     }
