@@ -2,8 +2,9 @@
 //! PX4 profile with the whisker bridge out of process (WHISKER_RAW from component 158),
 //! ArduPilot profile with the emulated I2C bus read in process by the daemon's sampler.
 //!
-//! The scenario (`hil/scenarios/daemon_check.toml`, 27 s): hover, 3.6 m/s of blower wind
-//! from t = 8 s, a 3.5 N pull ramped in over t = 16-18 s. Each run checks: streams were
+//! The scenario (`hil/scenarios/daemon_check.toml`, 29 s): 3 s on the ground (the daemon
+//! zeroes the whiskers), hover, 3.6 m/s of blower wind from t = 10 s, a 3.5 N pull ramped
+//! in over t = 18-20 s. Each run checks: streams were
 //! requested and acknowledged, the daemon's HEARTBEAT identity, the outputs the mock
 //! received (rates, contents), the estimates against the truth per phase, the contact
 //! STATUSTEXT, and that `replay` of the daemon's recording reproduces every
@@ -22,7 +23,7 @@ use whiskerd::pipeline::{health, Report};
 use whiskerd::replay::{self, ReplayRun};
 
 /// Simulated seconds flown.
-const FLIGHT_S: f64 = 27.0;
+const FLIGHT_S: f64 = 29.0;
 
 /// The flights run one at a time: each is a real-time simulation plus the daemon, and on
 /// a 2-core CI machine two at once starve each other's 200 Hz streams.
@@ -253,16 +254,20 @@ fn check(o: &Outcome) {
 
     // Estimates vs truth, by phase (sim time). Tolerances: the max error norm over every
     // 10 Hz estimate in the window; the truth has turbulence (10 %) the filter smooths.
-    let hover = phase_errors(o, 6.0, 8.0);
-    let wind = phase_errors(o, 13.0, 16.0);
-    let pull = phase_errors(o, 21.0, FLIGHT_S - 1.0);
+    let hover = phase_errors(o, 8.0, 10.0);
+    let wind = phase_errors(o, 15.0, 18.0);
+    let pull = phase_errors(o, 23.0, FLIGHT_S - 1.0);
     eprintln!("hover {hover:?}\nwind {wind:?}\npull {pull:?}");
     assert!(hover.n >= 15 && wind.n >= 25 && pull.n >= 30);
     // Horizontal wind (what WIND_COV users steer by) and horizontal touch are checked
-    // tightly; the vertical axis loosely, because two error sources of issue 7 are in the
-    // truth and not yet in the estimator: the 10 % thrust-curve error reads as ~1.2 N of
-    // downward "touch", and the propeller wash at the guard whiskers as ~1 m/s of vertical
-    // wind in hover. Issue 7 tightens these.
+    // tightly. Vertical: the issue-7 thrust-scale state removes the 10 % thrust-curve
+    // error (~1.2 N of downward "touch" without it), and the wash model with the on-ground
+    // whisker zero the guard whiskers' ~1 m/s of vertical wind. Measured (both flights):
+    // mean vertical wind error −0.11 … −0.21 m/s, max vertical touch error ≤ 0.11 N.
+    assert_eq!(
+        o.summary.pipeline.ground_zeros, 1,
+        "whiskers not zeroed on the ground"
+    );
     let xy = |v: &Vector3<f64>| v.xy().norm();
     assert!(xy(&hover.wind_mean_err) < 0.5, "hover {hover:?}");
     assert!(hover.touch < 0.5, "hover {hover:?}");
@@ -274,8 +279,8 @@ fn check(o: &Outcome) {
     assert!(xy(&pull.wind_mean_err) < 0.6, "pull {pull:?}");
     assert!(pull.touch < 0.9, "pull {pull:?}");
     for p in [&hover, &wind, &pull] {
-        assert!(p.wind_mean_err.z.abs() < 1.3, "{p:?}");
-        assert!(p.touch_z < 1.7, "{p:?}");
+        assert!(p.wind_mean_err.z.abs() < 0.4, "{p:?}");
+        assert!(p.touch_z < 0.4, "{p:?}");
     }
 
     // Contact reported once the pull passes the 2 N threshold.

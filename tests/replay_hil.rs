@@ -41,10 +41,7 @@ fn replay_of_a_fast_mode_recording_tracks_the_truth() {
             )
         })
         .collect();
-    // In the hover every estimate is separable (the whiskers are fused). With the blowers
-    // on, the whisker gate rejects most cycles after ~2 s (the truth's whisker physics is
-    // richer than the filter's model; issue 7), which this test does not hide: it only
-    // bounds the errors there.
+    // In the hover every estimate is separable (the whiskers are fused).
     assert!(bad.is_empty(), "whiskers not fused in the hover: {bad:?}");
     // Hover (no wind): RMSE per axis.
     let (hover, n) = rmse(&run, t_of(8.0), t_of(19.0)).unwrap();
@@ -54,14 +51,16 @@ fn replay_of_a_fast_mode_recording_tracks_the_truth() {
     assert!(m >= 90);
     eprintln!("hover {hover:?}\nwind {wind:?}");
     // [quantity][axis]: 0 v_air_b, 1 v_wind_w, 2 f_drag_w, 3 f_touch_w. Horizontal axes
-    // tight in the hover, looser with the blowers; vertical loose (propeller wash and the
-    // 10 % thrust error, issue 7).
+    // tight in the hover, looser with the blowers (the jet is narrower than the frame: the
+    // whiskers see less than the centreline wind at the CoM). Vertical: the issue-7
+    // options (thrust-scale state, wash model) and the on-ground whisker zero; measured
+    // 0.17 / 0.21 m/s of vertical wind and < 0.001 N of vertical touch (13:50 UTC).
     for k in 0..2 {
         assert!(hover[1][k] < 0.2 && wind[1][k] < 1.0, "wind axis {k}");
         assert!(hover[3][k] < 0.3 && wind[3][k] < 0.9, "touch axis {k}");
     }
-    assert!(hover[1][2] < 1.2 && wind[1][2] < 1.2, "vertical wind");
-    assert!(hover[3][2] < 1.7 && wind[3][2] < 1.7, "vertical touch");
+    assert!(hover[1][2] < 0.35 && wind[1][2] < 0.45, "vertical wind");
+    assert!(hover[3][2] < 0.1 && wind[3][2] < 0.1, "vertical touch");
 
     // The estimate CSV carries the truth interpolated to each estimate: the touch error
     // recomputed from it over the blower window is the replay's own RMSE.
