@@ -3,8 +3,10 @@
 //! with every beyond-the-paper option on ("all-on", the shipped configuration) must beat the
 //! paper's filter on the rows the options exist for — the hover's vertical touch (the 10 %
 //! thrust-curve error of the simulated rotors) and the hover's vertical wind (propeller wash
-//! at the guard whiskers) — and, with the blowers on, keep the whiskers fused (the paper's
-//! constant whisker noise gates them) and the drag within the 0.2 N.
+//! at the guard whiskers) — and, with the blowers on, keep the whiskers fused and hold the
+//! drag error and the spurious touch at the levels measured against the simulator's
+//! distributed aerodynamic truth (0.32 N and 0.27 N; the 0.2 N is not met yet,
+//! see below).
 
 use hil::recording::{record_to_records, RecordingOptions};
 use hil::scenario::Scenario;
@@ -82,26 +84,36 @@ fn all_options_beat_the_paper_on_a_four_phase_recording() {
         "vertical wind {wz_all} vs paper {wz_paper}"
     );
     // Blowers: whiskers fused; the rotor drag and the thrust scale remove most of the drag
-    // deficit and the spurious touch (measured: drag 0.77 → 0.44 N, spurious touch
-    // 1.60 → 0.41 N). What is left is the blowers' jet profile: the whiskers 0.2–0.4 m from
-    // the centre of mass see 10–25 % less wind than the centre of mass does.
+    // deficit and the spurious touch (measured on this 35 s recording against the truth's
+    // distributed drag: drag 0.66 → 0.32 N, spurious touch 1.53 → 0.27 N, both almost all
+    // north, along the jets). What is left is the blowers' jet profile: the three jets
+    // converge on the centre of mass, the guard whiskers 0.36 m from it see ~20 % less wind
+    // than the frame's drag-weighted average (central body and rotor hubs), and a uniform
+    // wind fitted to the whiskers under-predicts the drag by ~0.25 N. Bounds with ~25 %
+    // margin over the measured values, so a regression fails.
     assert!(
         *sep_all > 0.95 && *sep_all >= *sep_paper - 0.01,
         "separable {sep_all}"
     );
     assert!(
-        all.drag[1].norm() < paper.drag[1].norm() - 0.2 && all.drag[1].norm() < 0.55,
+        all.drag[1].norm() < paper.drag[1].norm() - 0.25 && all.drag[1].norm() < 0.4,
         "drag error {} vs paper {}",
         all.drag[1].norm(),
         paper.drag[1].norm()
     );
     assert!(
-        all.spurious_touch.norm() < paper.spurious_touch.norm() - 0.8
-            && all.spurious_touch.norm() < 0.55,
+        all.spurious_touch.norm() < paper.spurious_touch.norm() - 1.0
+            && all.spurious_touch.norm() < 0.35,
         "spurious touch {} vs paper {}",
         all.spurious_touch.norm(),
         paper.spurious_touch.norm()
     );
+    // The touch target, met in both phases of this recording: touch error ≤ 0.4 N
+    // on every axis (measured: largest 0.27 N, north with the blowers).
+    for (ph, name) in [(0, "hover"), (1, "wind")] {
+        let t = all.touch[ph].axes();
+        assert!(t.iter().all(|x| *x <= 0.4), "{name}: touch error {t:?}");
+    }
     let (tz_wind_paper, tz_wind_all) = (paper.touch[1].axes()[2], all.touch[1].axes()[2]);
     assert!(
         tz_wind_paper > 1.0 && tz_wind_all < 0.1,
