@@ -297,6 +297,15 @@ pub struct FilterConfig {
     /// every whisker update in a 3.6 m/s wind. Default 0 (the paper's constant noise).
     #[serde(default)]
     pub r_theta_rel: f64,
+    /// Relative wind gradient across the airframe g \[1/m\] for the whiskers'
+    /// representativeness noise: the filter's wind is one uniform vector (the wind at the
+    /// CoM), but a whisker at `r_S_b` sees the wind where it is, which in a non-uniform
+    /// field (a blower's jet, a building's wake) differs by about `σ_v = g |r_S_b| |v_wind|`.
+    /// Through `eq:whisker_measurement` (θ ≈ c |v| v, so |∂θ/∂v| ≈ 2 c |v_∞|) this adds
+    /// `σ_θ = 2 c_i |v̂_∞| σ_v` to the sensor's noise: sensors far from the CoM weigh less in
+    /// strong wind, none in still air (issue 7). Default 0 (the paper: uniform wind).
+    #[serde(default)]
+    pub wind_gradient: f64,
     /// Thrust-scale adaptation (issue 7, [`ThrustScaleConfig`]); absent: off, the
     /// configured thrust curve is trusted as the paper does.
     #[serde(default)]
@@ -521,6 +530,7 @@ impl Config {
         }
         v.non_negative("filter.ut_beta", f.ut_beta)?;
         v.non_negative("filter.r_theta_rel", f.r_theta_rel)?;
+        v.non_negative("filter.wind_gradient", f.wind_gradient)?;
         let ts = &f.thrust_scale;
         v.finite("filter.thrust_scale.initial", ts.initial)?;
         if !(ts.initial > 0.3 && ts.initial < 3.0) {

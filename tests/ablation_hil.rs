@@ -84,32 +84,33 @@ fn all_options_beat_the_paper_on_a_four_phase_recording() {
         "vertical wind {wz_all} vs paper {wz_paper}"
     );
     // Blowers: whiskers fused; the rotor drag and the thrust scale remove most of the drag
-    // deficit and the spurious touch (measured on this 35 s recording against the truth's
-    // distributed drag: drag 0.66 → 0.32 N, spurious touch 1.53 → 0.27 N, both almost all
-    // north, along the jets). What is left is the blowers' jet profile: the three jets
-    // converge on the centre of mass, the guard whiskers 0.36 m from it see ~20 % less wind
-    // than the frame's drag-weighted average (central body and rotor hubs), and a uniform
-    // wind fitted to the whiskers under-predicts the drag by ~0.25 N. Bounds with ~25 %
-    // margin over the measured values, so a regression fails.
+    // deficit and the spurious touch. The rest came from the blowers' jet profile: the three
+    // jets converge on the centre of mass, the guard whiskers 0.36 m from it see ~20 % less
+    // wind than the frame's drag-weighted average, and a uniform wind fitted to all whiskers
+    // alike under-predicts the drag. The representativeness noise
+    // (`filter.wind_gradient`) weighs the top whisker, near the CoM, more in strong wind.
+    // Measured on this 35 s recording (14:40 UTC): drag 0.66 → 0.197 N, spurious touch
+    // 1.53 → 0.108 N. The targets are 0.2 N for both: spurious touch is held to
+    // it, the drag (no margin) to 0.25 N.
     assert!(
         *sep_all > 0.95 && *sep_all >= *sep_paper - 0.01,
         "separable {sep_all}"
     );
     assert!(
-        all.drag[1].norm() < paper.drag[1].norm() - 0.25 && all.drag[1].norm() < 0.4,
+        all.drag[1].norm() < paper.drag[1].norm() - 0.25 && all.drag[1].norm() < 0.25,
         "drag error {} vs paper {}",
         all.drag[1].norm(),
         paper.drag[1].norm()
     );
     assert!(
         all.spurious_touch.norm() < paper.spurious_touch.norm() - 1.0
-            && all.spurious_touch.norm() < 0.35,
+            && all.spurious_touch.norm() <= 0.2,
         "spurious touch {} vs paper {}",
         all.spurious_touch.norm(),
         paper.spurious_touch.norm()
     );
     // The touch target, met in both phases of this recording: touch error ≤ 0.4 N
-    // on every axis (measured: largest 0.27 N, north with the blowers).
+    // on every axis (measured: largest 0.10 N, north with the blowers).
     for (ph, name) in [(0, "hover"), (1, "wind")] {
         let t = all.touch[ph].axes();
         assert!(t.iter().all(|x| *x <= 0.4), "{name}: touch error {t:?}");

@@ -1,5 +1,5 @@
 //! Filter consistency on model-consistent synthetic data (every noise the filter assumes,
-//! with the configured densities): NEES of the error state and NIS of each update type,
+//! with the configured densities; uniform wind, so `filter.wind_gradient = 0`): NEES of the error state and NIS of each update type,
 //! averaged over Monte-Carlo runs, fall inside two-sided 95 % chi-square bounds.
 //!
 //! The synthetic vehicle hovers at a constant height, so the thrust scale is never adapted
@@ -21,8 +21,11 @@ const DURATION_US: u64 = 10_000_000;
 
 #[test]
 fn nees_and_nis_are_consistent() {
-    let cfg =
+    let mut cfg =
         Config::from_toml_str(include_str!("../config/hexarotor.toml"), "hexarotor.toml").unwrap();
+    // The synthetic wind is uniform: no representativeness error at the whiskers, so the
+    // filter consistent with this world has none either.
+    cfg.filter.wind_gradient = 0.0;
     let n_checks = ((DURATION_US - FIRST_CHECK_US) / CHECK_EVERY_US + 1) as usize;
     let mut nees_sum = vec![0.0; n_checks];
     // Output NEES (3-dof each): f_drag_w, f_ext_w, v_air_b, whose covariances come through

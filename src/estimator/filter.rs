@@ -197,6 +197,8 @@ pub struct WindForceFilter {
     pub(crate) r_odometry: SVector<f64, 12>,
     pub(crate) r_theta_var: f64,
     pub(crate) r_theta_rel_sq: f64,
+    /// `filter.wind_gradient` [1/m].
+    pub(crate) wind_gradient: f64,
     pub(crate) r_airflow_var: Vector3<f64>,
     pub(crate) thrust_mode: ThrustScaleMode,
     /// Gate thresholds by measurement dimension (index = dimension).
@@ -270,6 +272,7 @@ impl WindForceFilter {
             r_odometry,
             r_theta_var: f.r_theta.powi(2),
             r_theta_rel_sq: f.r_theta_rel.powi(2),
+            wind_gradient: f.wind_gradient,
             thrust_mode: ThrustScaleMode::new(&f.thrust_scale),
             r_airflow_var: Vector3::from(f.r_airflow).map(|s| s * s),
             gate,
@@ -1026,5 +1029,78 @@ mod tests {
         assert!((d_touch - 0.25 * 0.05).abs() < 1e-9, "{d_touch}");
         let d_wind = after[(idx::V_WIND, idx::V_WIND)] - before[(idx::V_WIND, idx::V_WIND)];
         assert!((d_wind - 0.25 * 0.05).abs() < 1e-9, "{d_wind}");
+    }
+}
+
+#[cfg(test)]
+mod wind_gradient_tests {
+    use super::*;
+    use crate::estimator::synthetic::{Scenario, SyntheticRun};
+    use crate::model::relative_airflow_b;
+
+    /// A filter converged on 3 s of synthetic hover in `wind_w` (uniform), with
+    /// `filter.wind_gradient = 0`.
+    fn converged(wind_w: Vector3<f64>) -> WindForceFilter {
+        let mut cfg =
+            Config::from_toml_str(include_str!("../../config/hexarotor.toml"), "h.toml").unwrap();
+        cfg.filter.wind_gradient = 0.0;
+        let sc = Scenario {
+            wind_w,
+            ..Scenario::default()
+        };
+        let mut gen = SyntheticRun::new(&cfg, sc, 4);
+        let mut f = WindForceFilter::new(&cfg).unwrap();
+        while gen.time_us() < 3_000_000 {
+            for ev in gen.events().into_iter().flatten() {
+                let _ = ev.apply_to(&mut f);
+            }
+            gen.advance();
+        }
+        f
+    }
+
+    /// The deflections of the model when sensor i sees `scale(i) × wind` (a jet that is
+    /// weaker at the guards than at the CoM).
+    fn angles(f: &WindForceFilter, scale: impl Fn(usize) -> f64) -> WhiskerAngles {
+        let per_rotor = f.held_control().f_cmd * f.x.thrust_scale / f.rotors.len() as f64;
+        let mut a = WhiskerAngles::default();
+        for (i, g) in f.whiskers.iter().enumerate().take(f.n_whiskers) {
+            let v = relative_airflow_b(&f.x.q_wb, &(f.x.v_wind_w * scale(i)), &f.x.v_w);
+            a.theta[i] = Some(g.deflection_in_wash(&v, &f.x.omega_b, per_rotor));
+        }
+        a
+    }
+
+    #[test]
+    fn representativeness_noise_weights_the_sensor_near_the_com_in_wind_only() {
+        let wind = Vector3::new(3.0, 0.0, 0.0);
+        let f0 = converged(wind);
+        assert!((f0.x.v_wind_w - wind).norm() < 0.3, "{}", f0.x.v_wind_w);
+        let mut f1 = f0.clone();
+        f1.wind_gradient = 0.25;
+        // The top sensor (0.12 m from the CoM) sees the CoM's wind, the guard sensors
+        // (0.36 m) 20 % less, as in a jet narrower than the frame.
+        let near = |i: usize| f0.whiskers[i].r_s_b.norm() < 0.2;
+        assert_eq!((0..f0.n_whiskers).filter(|&i| near(i)).count(), 1);
+        let a = angles(&f0, |i| if near(i) { 1.0 } else { 0.8 });
+        let t = f0.time_us() + 20_000;
+        let (mut g0, mut g1) = (f0.clone(), f1.clone());
+        for _ in 0..10 {
+            g0.update_whiskers(t, &a).unwrap();
+            g1.update_whiskers(t, &a).unwrap();
+        }
+        // Uniform noise: the wind lands near the sensors' average; with the gradient term
+        // the guard sensors weigh less and the near sensor pulls it towards the CoM's.
+        let (w0, w1) = (g0.x.v_wind_w.x, g1.x.v_wind_w.x);
+        assert!(w1 > w0 + 0.1, "with gradient {w1}, without {w0}");
+        // Still air: the term vanishes and both filters update identically.
+        let (mut s0, mut s1) = (f0.clone(), f1.clone());
+        s0.x.v_wind_w = Vector3::zeros();
+        s1.x.v_wind_w = Vector3::zeros();
+        let a = angles(&s0, |_| 1.0);
+        s0.update_whiskers(t, &a).unwrap();
+        s1.update_whiskers(t, &a).unwrap();
+        assert_eq!(s0.x.v_wind_w, s1.x.v_wind_w);
+        assert_eq!(s0.p, s1.p);
     }
 }

@@ -99,12 +99,18 @@ impl WindForceFilter {
             let th = angles.theta[i].unwrap_or_default();
             z[2 * j] = th.x;
             z[2 * j + 1] = th.y;
-            let var = if self.r_theta_rel_sq > 0.0 {
+            let mut var = self.r_theta_var;
+            if self.r_theta_rel_sq > 0.0 {
                 let pred = geo[i].deflection_in_wash(&v_inf_mean, &self.x.omega_b, per_rotor);
-                self.r_theta_var + self.r_theta_rel_sq * pred.norm_squared()
-            } else {
-                self.r_theta_var
-            };
+                var += self.r_theta_rel_sq * pred.norm_squared();
+            }
+            if self.wind_gradient > 0.0 {
+                // Representativeness (`filter.wind_gradient`): the wind at the sensor
+                // differs from the CoM's by σ_v = g |r_S_b| |v_wind|; σ_θ = 2 c |v_∞| σ_v.
+                let sigma_v = self.wind_gradient * geo[i].r_s_b.norm() * self.x.v_wind_w.norm();
+                let sigma_th = 2.0 * geo[i].coeff * v_inf_mean.norm() * sigma_v;
+                var += sigma_th * sigma_th;
+            }
             r[2 * j] = var * r_scale;
             r[2 * j + 1] = var * r_scale;
         }

@@ -60,6 +60,7 @@ pub fn variant_config(cfg: &Config, variant: &str) -> Option<Config> {
     }
     if variant != "all-on" {
         c.filter.r_theta_rel = 0.0;
+        c.filter.wind_gradient = 0.0;
     }
     Some(c)
 }
@@ -323,6 +324,15 @@ mod tests {
         assert_eq!(paper.filter.thrust_scale.initial, 1.0);
         assert!(paper.whiskers.iter().all(|w| w.wash_coeff == 0.0));
         assert_eq!(paper.filter.r_theta_rel, 0.0);
+        assert_eq!(paper.filter.wind_gradient, 0.0);
+        assert!(full.filter.wind_gradient > 0.0);
+        assert_eq!(
+            variant_config(&full, "all-on")
+                .unwrap()
+                .filter
+                .wind_gradient,
+            full.filter.wind_gradient
+        );
         let rd = variant_config(&full, "rotor-drag").unwrap();
         assert_eq!(rd.drag.rotor_drag_coeff, full.drag.rotor_drag_coeff);
         assert!(!rd.filter.thrust_scale.adapt);
