@@ -310,6 +310,24 @@ pub struct FilterConfig {
     /// configured thrust curve is trusted as the paper does.
     #[serde(default)]
     pub thrust_scale: ThrustScaleConfig,
+    /// Whisker measurement-model terms beyond the paper (issue 7, [`WhiskerModelConfig`]);
+    /// absent: the paper's `eq:whisker_measurement`.
+    #[serde(default)]
+    pub whisker_model: WhiskerModelConfig,
+}
+
+/// Terms of the whisker measurement model beyond the paper's small-angle
+/// `eq:whisker_measurement` (issue 7). Every term defaults to off (the paper's model).
+#[derive(Debug, Clone, Default, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WhiskerModelConfig {
+    /// Large-deflection equilibrium ([`crate::model::whisker_deflection_tilted`]): the
+    /// fin drag acts on the *deflected* rod, so the spring balances
+    /// `c |v_s| [d(θ) × v_s]_xy` with d(θ) the rod's direction instead of the rest
+    /// direction z_S: the airflow along the rod amplifies (towards the base) or stiffens
+    /// (towards the tip) the deflection, and the lever arm shortens by cos |θ|. No new
+    /// parameter. Default false.
+    pub large_deflection: bool,
 }
 
 /// The thrust-scale state of the filter (issue 7): real thrust = s × the configured

@@ -163,13 +163,13 @@ fn sysid_commands_recover_the_simulated_truth_from_a_recording() {
         );
     }
     // The written config holds what the filter's model needs: (c_i, κ_i) where the wash is
-    // observable, the paper's c_i and κ_i = 0 elsewhere.
+    // observable, the configured model's c_i (large deflection) and κ_i = 0 elsewhere.
     let id = Config::load(&written).unwrap();
     for (s, wc) in w.sensors.iter().zip(&id.whiskers) {
         let (c, k) = if s.wash_observable {
             (s.coeff, s.wash)
         } else {
-            (s.coeff_paper, 0.0)
+            (s.coeff_no_wash, 0.0)
         };
         assert!((wc.coeff - c).abs() < 1e-6 && (wc.wash_coeff - k).abs() < 1e-6);
     }

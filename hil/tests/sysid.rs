@@ -131,8 +131,17 @@ fn drag_whiskers_and_thrust_recover_the_simulated_truth() {
             kappa_true,
             s.exponent
         );
-        // The paper's model (no wash term) meets the 5 %; the joint (c, κ) wash fit
-        // does not yet (see the report), so it is printed, not asserted.
+        // The paper's model (no wash term) meets the 5 %. The joint (c, κ) fit of
+        // the shipped whisker model (large-deflection equilibrium, wash) meets 2 %
+        // (measured: +0.6, +0.1, −0.2, −0.2 %; with the small-angle model −8.4 to −2.9 %:
+        // the shortened lever at the circles' 0.3–0.45 rad pulled c low).
+        assert!(cfg.filter.whisker_model.large_deflection);
+        assert!(
+            rel(s.coeff, c_true) < 0.02,
+            "sensor {}: joint fit c {} vs {c_true}",
+            s.id,
+            s.coeff
+        );
         assert!(
             rel(s.coeff_paper, c_true) < 0.05,
             "sensor {}: c {} vs {c_true}",

@@ -238,9 +238,10 @@ impl WindForceFilter {
             coeff: 0.0,
             wash: 0.0,
             magnet: crate::config::MagnetPolarity::NorthUp,
+            large_deflection: false,
         }; MAX_WHISKERS];
         for (i, w) in cfg.whiskers.iter().enumerate() {
-            whiskers[i] = WhiskerGeometry::from_config(w)
+            whiskers[i] = WhiskerGeometry::from_configs(w, &f.whisker_model)
                 .ok_or(EstimatorError::Config("invalid whisker rotation"))?;
         }
         let mut gate = [f64::INFINITY; 2 * MAX_WHISKERS + 1];

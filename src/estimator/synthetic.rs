@@ -232,7 +232,7 @@ impl SyntheticRun {
         }
         let mut whiskers = [None; MAX_WHISKERS];
         for (slot, w) in whiskers.iter_mut().zip(cfg.whiskers.iter()) {
-            *slot = WhiskerGeometry::from_config(w);
+            *slot = WhiskerGeometry::from_configs(w, &cfg.filter.whisker_model);
         }
         let f = &cfg.filter;
         let (p0, v0, _) = reference(&scenario.trajectory, 0.0);

@@ -22,6 +22,57 @@ pub fn whisker_deflection(v_s: &Vector3<f64>, coeff: f64) -> Vector2<f64> {
     Vector2::new(-k * v_s.y, k * v_s.x)
 }
 
+/// Largest axial-flow loop gain `−c |v_s| v_s.z` the large-deflection model takes
+/// ([`whisker_deflection_tilted`]). At a gain of 1 (airflow along the rod towards the base
+/// at `|v_s| = 1/√c`, ≈ 7.9 m/s for c = 0.016) the spring no longer holds the rod up
+/// against the drag that the deflection itself creates; the model saturates there.
+pub const MAX_AXIAL_GAIN: f64 = 0.9;
+
+/// Deflection angles with the rod's own tilt (issue 7, beyond the paper): the
+/// large-deflection equilibrium that `eq:model:drag_and_spring` and
+/// `eq:whisker_measurement` linearize.
+///
+/// The paper balances the spring against the drag torque of a rod that stays along z_S:
+/// `K θ = S_xy f` with the torque `l e3 × f`. The deflected rod points along
+/// `d(θ) = (θy sinc|θ|, −θx sinc|θ|, cos|θ|)` (a tilt by |θ| about θ/|θ|). The drag of
+/// the fins, `f = (ρ/2) c_D a_xy |v_s| (v_s − (v_s·d) d)` for the fins' transverse area
+/// (`eq:model:whisker_drag` in the deflected rod's frame; the axial part along d has no
+/// lever), then has the torque `l d × f = l (ρ/2) c_D a_xy |v_s| d × v_s`, and the spring
+/// balance is, with the same lumped `c` as the paper,
+///
+/// `θ = c |v_s| [d(θ) × v_s]_xy = c |v_s| (−cos|θ| v_s.y − sinc|θ| v_s.z θx,
+///                                         cos|θ| v_s.x − sinc|θ| v_s.z θy)`.
+///
+/// So θ is parallel to the paper's deflection φ = [`whisker_deflection`] and its size
+/// t = |θ| solves `t + g sin t = |φ| cos t` with the axial-flow gain `g = c |v_s| v_s.z`.
+/// To first order `θ = φ / (1 + g)`: airflow along the rod towards its base (`v_s.z < 0`,
+/// e.g. a guard whisker pointing forward in forward flight) amplifies the deflection,
+/// airflow towards the tip stiffens it, by tens of percent at a few m/s; and the lever
+/// shortens by cos t (−8 % at 0.4 rad). Without axial airflow and at small angles this is
+/// `eq:whisker_measurement`.
+///
+/// Solved by a Newton iteration on [0, π/2] (f' = 1 + g cos t + |φ| sin t > 0.1 for
+/// `g ≥ −`[`MAX_AXIAL_GAIN`], so the root is unique), a fixed number of steps
+/// (deterministic, no allocation).
+#[inline]
+pub fn whisker_deflection_tilted(v_s: &Vector3<f64>, coeff: f64) -> Vector2<f64> {
+    let phi = whisker_deflection(v_s, coeff);
+    let p = phi.norm();
+    if p == 0.0 || !p.is_finite() {
+        return phi;
+    }
+    let g = (coeff * v_s.norm() * v_s.z).max(-MAX_AXIAL_GAIN);
+    let half_pi = std::f64::consts::FRAC_PI_2;
+    let mut t = (p / (1.0 + g)).min(half_pi);
+    for _ in 0..5 {
+        let (s, c) = t.sin_cos();
+        let f = t + g * s - p * c;
+        let df = 1.0 + g * c + p * s;
+        t = (t - f / df).clamp(0.0, half_pi);
+    }
+    phi * (t / p)
+}
+
 /// The lumped coefficient from one observed deflection and the airflow that caused it, the
 /// identification formula of the sensor-identification section:
 /// `c = |θ| / (|v_s| |[[0, −1, 0], [1, 0, 0]] v_s|)`.
@@ -88,6 +139,9 @@ pub struct WhiskerGeometry {
     pub wash: f64,
     /// Magnet polarity.
     pub magnet: MagnetPolarity,
+    /// Large-deflection equilibrium ([`whisker_deflection_tilted`], issue 7) instead of
+    /// the paper's small-angle `eq:whisker_measurement`.
+    pub large_deflection: bool,
 }
 
 impl WhiskerGeometry {
@@ -101,15 +155,37 @@ impl WhiskerGeometry {
             coeff: w.coeff,
             wash: w.wash_coeff,
             magnet: w.magnet,
+            large_deflection: false,
         })
     }
 
+    /// [`Self::from_config`] with the whisker-model options of the filter
+    /// (`filter.whisker_model`).
+    pub fn from_configs(w: &WhiskerConfig, m: &crate::config::WhiskerModelConfig) -> Option<Self> {
+        Self::from_config(w).map(|g| Self {
+            large_deflection: m.large_deflection,
+            ..g
+        })
+    }
+
+    /// The deflection for the airflow `v_s` in S: `eq:whisker_measurement`, or
+    /// [`whisker_deflection_tilted`] with `large_deflection`.
+    #[inline]
+    pub fn deflection_s(&self, v_s: &Vector3<f64>) -> Vector2<f64> {
+        if self.large_deflection {
+            whisker_deflection_tilted(v_s, self.coeff)
+        } else {
+            whisker_deflection(v_s, self.coeff)
+        }
+    }
+
     /// Predicted deflection from the body airflow and angular rate:
-    /// `eq:rel_airflow_whisker_in_whisker_frame` then `eq:whisker_measurement`.
+    /// `eq:rel_airflow_whisker_in_whisker_frame` then `eq:whisker_measurement` (or its
+    /// large-deflection form, [`Self::deflection_s`]).
     #[inline]
     pub fn deflection(&self, v_inf_b: &Vector3<f64>, omega_b: &Vector3<f64>) -> Vector2<f64> {
         let v_s = airflow_at_whisker_s(v_inf_b, omega_b, &self.r_s_b, &self.r_bs);
-        whisker_deflection(&v_s, self.coeff)
+        self.deflection_s(&v_s)
     }
 
     /// Predicted deflection with the propeller wash (issue 7), extending
@@ -186,6 +262,7 @@ mod tests {
             coeff: 0.016,
             wash: 0.3,
             magnet: MagnetPolarity::NorthUp,
+            large_deflection: false,
         };
         let w = 0.3 * 2.25f64.sqrt();
         let th = g.deflection_in_wash(&Vector3::zeros(), &Vector3::zeros(), 2.25);
@@ -204,6 +281,110 @@ mod tests {
         let with = g.deflection_in_wash(&v, &Vector3::zeros(), 2.25);
         let same = no.deflection(&(v + Vector3::new(0.0, 0.0, w)), &Vector3::zeros());
         assert!((with - same).norm() < 1e-15);
+    }
+
+    /// The large-deflection equilibrium written out independently: the rod direction of a
+    /// tilt θ and the torque balance θ = c |v| [d(θ) × v]_xy.
+    fn equilibrium_residual(theta: &Vector2<f64>, v: &Vector3<f64>, c: f64) -> f64 {
+        let rot = nalgebra::Rotation3::new(Vector3::new(theta.x, theta.y, 0.0));
+        let d = rot * Vector3::z();
+        let tau = d.cross(v) * (c * v.norm());
+        (theta - Vector2::new(tau.x, tau.y)).norm()
+    }
+
+    #[test]
+    fn large_deflection_solves_the_tilted_rod_balance() {
+        let c = 0.016;
+        for v in [
+            Vector3::new(5.5, 0.0, 0.0),
+            Vector3::new(1.3, -2.1, 0.7),
+            Vector3::new(-0.3, 0.2, -4.0),
+            Vector3::new(3.0, 3.0, 2.5),
+            Vector3::new(0.0, -4.5, -3.0),
+        ] {
+            let th = whisker_deflection_tilted(&v, c);
+            let r = equilibrium_residual(&th, &v, c);
+            assert!(r < 1e-12, "{v}: residual {r}");
+            // Parallel to the paper's deflection.
+            let phi = whisker_deflection(&v, c);
+            assert!((th.x * phi.y - th.y * phi.x).abs() < 1e-14 && th.dot(&phi) > 0.0);
+        }
+        // No deflection without transverse airflow.
+        assert_eq!(
+            whisker_deflection_tilted(&Vector3::new(0.0, 0.0, -6.0), c),
+            Vector2::zeros()
+        );
+    }
+
+    #[test]
+    fn large_deflection_magnitudes_against_the_paper() {
+        let c = 0.016;
+        // Small angles, no axial airflow: the paper's model (cos 0.016 = 1 − 1.3e-4).
+        let v = Vector3::new(1.0, 0.0, 0.0);
+        let (th, phi) = (whisker_deflection_tilted(&v, c), whisker_deflection(&v, c));
+        assert!((th.y / phi.y - 1.0).abs() < 2e-4, "{th} vs {phi}");
+        // 5.5 m/s across the rod: φ = 0.484 rad, the shortened lever gives t = φ cos t,
+        // t = 0.4384 (9.4 % below the paper's model).
+        let th = whisker_deflection_tilted(&Vector3::new(5.5, 0.0, 0.0), c);
+        assert!((th.y - 0.4384).abs() < 5e-4 && th.x.abs() < 1e-15, "{th}");
+        // 1 m/s across, 4 m/s along the rod: the axial gain g = c |v| v_z = ∓0.264 makes the
+        // deflection 1/(1 + g) of the paper's, ×1.36 towards the base, ×0.79 towards the tip.
+        let across = Vector3::new(1.0, 0.0, 0.0);
+        let phi = whisker_deflection(&(across + Vector3::new(0.0, 0.0, 4.0)), c).y;
+        let g = c * 17f64.sqrt() * 4.0;
+        let to_base = whisker_deflection_tilted(&(across - Vector3::new(0.0, 0.0, 4.0)), c).y;
+        let to_tip = whisker_deflection_tilted(&(across + Vector3::new(0.0, 0.0, 4.0)), c).y;
+        assert!(
+            (to_base / phi - 1.0 / (1.0 - g)).abs() < 0.01,
+            "{}",
+            to_base / phi
+        );
+        assert!(
+            (to_tip / phi - 1.0 / (1.0 + g)).abs() < 0.01,
+            "{}",
+            to_tip / phi
+        );
+        assert!(to_base / phi > 1.35 && to_tip / phi < 0.80);
+        // Beyond the divergence speed the model saturates: finite, below π/2.
+        let th = whisker_deflection_tilted(&Vector3::new(1.0, 0.0, -12.0), c);
+        assert!(th.iter().all(|x| x.is_finite()) && th.norm() <= std::f64::consts::FRAC_PI_2);
+    }
+
+    #[test]
+    fn large_deflection_of_a_forward_guard_whisker_in_forward_flight() {
+        // The front guard whisker (rod along +x_B, x_S along −z_B) flying forward at 4 m/s
+        // with 0.3 m/s of downward airflow at the fins: the airflow runs along the rod
+        // towards the base and amplifies the (negative) θ_y the downflow causes.
+        let g = WhiskerGeometry {
+            r_s_b: Vector3::new(0.36, 0.0, -0.02),
+            r_bs: Matrix3::from_columns(&[
+                Vector3::new(0.0, 0.0, -1.0),
+                Vector3::new(0.0, 1.0, 0.0),
+                Vector3::new(1.0, 0.0, 0.0),
+            ]),
+            coeff: 0.016,
+            wash: 0.0,
+            magnet: MagnetPolarity::NorthUp,
+            large_deflection: true,
+        };
+        let v_inf_b = Vector3::new(-4.0, 0.0, 0.3);
+        let tilted = g.deflection(&v_inf_b, &Vector3::zeros());
+        let paper = WhiskerGeometry {
+            large_deflection: false,
+            ..g
+        }
+        .deflection(&v_inf_b, &Vector3::zeros());
+        // Paper: θ_y = c |v| v_s.x = 0.016 · 4.011 · (−0.3) = −0.01925 rad.
+        assert!(
+            (paper.y + 0.01925).abs() < 1e-5 && paper.x.abs() < 1e-15,
+            "{paper}"
+        );
+        // Large deflection: ÷ (1 − 0.016 · 4.011 · 4) = ÷ 0.743.
+        assert!(
+            (tilted.y / paper.y - 1.0 / 0.7433).abs() < 0.005,
+            "{tilted}"
+        );
+        assert!(tilted.x.abs() < 1e-15);
     }
 
     #[test]

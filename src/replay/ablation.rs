@@ -1,14 +1,17 @@
 //! `whiskerd ablate`: the issue-7 ablation table from one command.
 //!
 //! Every recording is replayed ([`super::run_records`]) once per filter variant: the
-//! paper's model (`paper`: no rotor drag, thrust scale fixed at 1, no propeller wash),
+//! paper's model (`paper`: no rotor drag, thrust scale fixed at 1, no propeller wash, the
+//! small-angle whisker model),
 //! each beyond-the-paper option alone on top of it, and all of them (the configuration as
 //! given). The options are
 //!
 //! - `rotor-drag`: `drag.rotor_drag_coeff` as configured (paper: 0);
 //! - `thrust-scale`: `filter.thrust_scale` as configured, adaptation included (paper: s = 1,
 //!   not adapted);
-//! - `wash`: `whiskers[i].wash_coeff` as configured (paper: 0).
+//! - `wash`: `whiskers[i].wash_coeff` as configured (paper: 0);
+//! - `whisker-model`: `filter.whisker_model` as configured (the large-deflection
+//!   equilibrium of the whisker measurement; paper: off, `eq:whisker_measurement`).
 //!
 //! Every variant but `all-on` also uses the paper's constant whisker noise
 //! (`filter.r_theta_rel = 0`).
@@ -33,7 +36,14 @@ use std::fmt::Write as _;
 use std::path::PathBuf;
 
 /// The filter variants, in table order.
-pub const VARIANTS: [&str; 5] = ["paper", "rotor-drag", "thrust-scale", "wash", "all-on"];
+pub const VARIANTS: [&str; 6] = [
+    "paper",
+    "rotor-drag",
+    "thrust-scale",
+    "wash",
+    "whisker-model",
+    "all-on",
+];
 
 /// The phases of the four-phase experiment, in table order.
 pub const PHASES: [&str; 4] = ["hover", "wind", "wind+pull", "pull"];
@@ -57,6 +67,9 @@ pub fn variant_config(cfg: &Config, variant: &str) -> Option<Config> {
         for w in &mut c.whiskers {
             w.wash_coeff = 0.0;
         }
+    }
+    if !keep("whisker-model") {
+        c.filter.whisker_model = crate::config::WhiskerModelConfig::default();
     }
     if variant != "all-on" {
         c.filter.r_theta_rel = 0.0;
@@ -354,7 +367,17 @@ mod tests {
             variant_config(&noisy, "all-on").unwrap().filter.r_theta_rel,
             0.05
         );
+        assert!(full.filter.whisker_model.large_deflection);
+        for v in ["paper", "rotor-drag", "thrust-scale", "wash"] {
+            let c = variant_config(&full, v).unwrap();
+            assert!(!c.filter.whisker_model.large_deflection, "{v}");
+        }
+        let wm = variant_config(&full, "whisker-model").unwrap();
+        assert_eq!(wm.filter.whisker_model, full.filter.whisker_model);
+        assert_eq!(wm.drag.rotor_drag_coeff, 0.0);
+        assert!(wm.whiskers.iter().all(|w| w.wash_coeff == 0.0));
         let all = variant_config(&full, "all-on").unwrap();
+        assert_eq!(all.filter.whisker_model, full.filter.whisker_model);
         assert_eq!(all.drag.rotor_drag_coeff, full.drag.rotor_drag_coeff);
         assert_eq!(all.filter.r_theta_rel, full.filter.r_theta_rel);
     }

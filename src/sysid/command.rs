@@ -117,12 +117,13 @@ pub fn run(
             )?;
             let _ = write!(text, "{w}");
             // With an observable wash, the joint (c_i, κ_i) fit (the filter's whisker model
-            // has the wash term, `wash_coeff`); otherwise the paper's model, κ_i = 0.
+            // has the wash term, `wash_coeff`); otherwise the configured model with κ_i = 0
+            // (the paper's c_i unless `filter.whisker_model.large_deflection`).
             for s in &w.sensors {
                 let (c, k) = if s.wash_observable {
                     (s.coeff, s.wash)
                 } else {
-                    (s.coeff_paper, 0.0)
+                    (s.coeff_no_wash, 0.0)
                 };
                 update.whisker_coeffs.push((s.id, c));
                 update.whisker_wash.push((s.id, k));

@@ -12,6 +12,12 @@
 //! Gauss–Newton fit of (c_i, κ_i) otherwise. Hover segments carry the wash information
 //! (there the only airflow is the wash); circle segments carry c_i.
 //!
+//! With `filter.whisker_model.large_deflection` the fitted model is the filter's
+//! large-deflection equilibrium ([`crate::model::whisker_deflection_tilted`]) instead of
+//! `eq:whisker_measurement` (`coeff`, `coeff_no_wash`; `coeff_paper` stays the paper's
+//! small-angle LS): the same c_i, without the bias the paper's model gets from the
+//! shortened lever at large angles and from the airflow along the rod.
+//!
 //! A sensor whose rod points along the rotor axis (the top whisker) sees the wash along its
 //! rod: no deflection, κ unobservable — reported as such.
 
@@ -56,6 +62,10 @@ pub struct SensorFit {
     pub coeff_config: f64,
     /// The paper's model (no wash) LS coefficient.
     pub coeff_paper: f64,
+    /// c_i of the configured model (large deflection when
+    /// `filter.whisker_model.large_deflection`) without the wash term, κ_i = 0: what the
+    /// filter needs where the wash is unobservable. The paper's c_i without that option.
+    pub coeff_no_wash: f64,
     /// Identified c_i (with the wash term when fitted).
     pub coeff: f64,
     /// 95 % half-width of c_i.
@@ -122,12 +132,74 @@ struct Obs {
     wash_unit: f64,
 }
 
-fn predict(g: &WhiskerGeometry, o: &Obs, c: f64, kappa: f64) -> Vector2<f64> {
+/// The airflow at the sensor in S for the observation with the wash coefficient κ.
+fn airflow_s(g: &WhiskerGeometry, o: &Obs, kappa: f64) -> Vector3<f64> {
     let v_inf_b = o.v_b + Vector3::new(0.0, 0.0, kappa * o.wash_unit);
-    whisker_deflection(
-        &airflow_at_whisker_s(&v_inf_b, &Vector3::zeros(), &Vector3::zeros(), &g.r_bs),
-        c,
-    )
+    airflow_at_whisker_s(&v_inf_b, &Vector3::zeros(), &Vector3::zeros(), &g.r_bs)
+}
+
+/// The paper's deflection `eq:whisker_measurement` (linear in c).
+fn predict_paper(g: &WhiskerGeometry, o: &Obs, c: f64) -> Vector2<f64> {
+    whisker_deflection(&airflow_s(g, o, 0.0), c)
+}
+
+/// The configured model's deflection (the filter's: wash, and the large-deflection
+/// equilibrium when `filter.whisker_model.large_deflection` is set).
+fn predict(g: &WhiskerGeometry, o: &Obs, c: f64, kappa: f64) -> Vector2<f64> {
+    WhiskerGeometry { coeff: c, ..*g }.deflection_s(&airflow_s(g, o, kappa))
+}
+
+/// Gauss–Newton fit of `(c, κ)` (`fit_wash`) or of c alone (κ = 0) of the configured
+/// model, from `c0`; returns `(c, κ, JᵀJ)` (JᵀJ with a zero κ row/column for c alone).
+fn gauss_newton(
+    g: &WhiskerGeometry,
+    obs: &[Obs],
+    c0: f64,
+    fit_wash: bool,
+) -> (f64, f64, Matrix2<f64>) {
+    let (mut c, mut kappa) = (c0, 0.0);
+    let mut info = Matrix2::zeros();
+    for _ in 0..30 {
+        let mut jtj = Matrix2::zeros();
+        let mut jtr = Vector2::zeros();
+        let (hc, hk) = (1e-6 * c.abs().max(1e-6), 1e-4);
+        for o in obs {
+            let p = predict(g, o, c, kappa);
+            let r = o.theta - p;
+            // The paper's model is linear in c; the large-deflection one is not.
+            let dc = if g.large_deflection {
+                (predict(g, o, c + hc, kappa) - predict(g, o, c - hc, kappa)) / (2.0 * hc)
+            } else {
+                p / c
+            };
+            let dk = if fit_wash {
+                (predict(g, o, c, kappa + hk) - predict(g, o, c, kappa - hk)) / (2.0 * hk)
+            } else {
+                Vector2::zeros()
+            };
+            for (rr, (a, b)) in r.iter().zip(dc.iter().zip(dk.iter())) {
+                jtj += Matrix2::new(a * a, a * b, a * b, b * b);
+                jtr += Vector2::new(a * rr, b * rr);
+            }
+        }
+        info = jtj;
+        let step = if fit_wash {
+            match jtj.try_inverse() {
+                Some(i) => i * jtr,
+                None => break,
+            }
+        } else if jtj[(0, 0)] > 0.0 {
+            Vector2::new(jtr.x / jtj[(0, 0)], 0.0)
+        } else {
+            break;
+        };
+        c += step.x;
+        kappa += step.y;
+        if step.x.abs() < 1e-9 * c.abs() && step.y.abs() < 1e-7 {
+            break;
+        }
+    }
+    (c, kappa, info)
 }
 
 /// Identifies c_i (and κ_i) of every configured whisker.
@@ -142,10 +214,12 @@ pub fn identify(
     })?;
     let mut sensors = Vec::new();
     for (k, wc) in cfg.whiskers.iter().enumerate() {
-        let geo = WhiskerGeometry::from_config(wc).ok_or(SysidError::Config {
-            file: "config".into(),
-            message: format!("whisker {}: invalid rotation", wc.id),
-        })?;
+        let geo = WhiskerGeometry::from_configs(wc, &cfg.filter.whisker_model).ok_or(
+            SysidError::Config {
+                file: "config".into(),
+                message: format!("whisker {}: invalid rotation", wc.id),
+            },
+        )?;
         let mut obs = Vec::new();
         for fl in flights {
             let mut t_last = f64::NEG_INFINITY;
@@ -181,7 +255,7 @@ pub fn identify(
         // Paper model: linear LS θ ≈ c φ, φ = |v_s| [−v_s.y, v_s.x].
         let (mut num, mut den) = (0.0, 0.0);
         for o in &obs {
-            let phi = predict(&geo, o, 1.0, 0.0);
+            let phi = predict_paper(&geo, o, 1.0);
             num += phi.dot(&o.theta);
             den += phi.norm_squared();
         }
@@ -194,37 +268,19 @@ pub fn identify(
                 .map(|o| (o.theta - predict(&geo, o, c, kp)).norm_squared())
                 .sum::<f64>()
         };
-        let rms_paper = (sse(c_paper, 0.0) / (2 * n) as f64).sqrt();
-        // Gauss–Newton on (c, κ).
-        let (mut c, mut kappa) = (c_paper, 0.0);
-        let mut info = Matrix2::zeros();
-        if opt.fit_wash {
-            for _ in 0..30 {
-                let mut jtj = Matrix2::zeros();
-                let mut jtr = Vector2::zeros();
-                let h = 1e-4;
-                for o in &obs {
-                    let p = predict(&geo, o, c, kappa);
-                    let r = o.theta - p;
-                    let dc = p / c;
-                    let dk = (predict(&geo, o, c, kappa + h) - predict(&geo, o, c, kappa - h))
-                        / (2.0 * h);
-                    for (rr, (a, b)) in r.iter().zip(dc.iter().zip(dk.iter())) {
-                        jtj += Matrix2::new(a * a, a * b, a * b, b * b);
-                        jtr += Vector2::new(a * rr, b * rr);
-                    }
-                }
-                info = jtj;
-                let Some(step) = jtj.try_inverse().map(|i| i * jtr) else {
-                    break;
-                };
-                c += step.x;
-                kappa += step.y;
-                if step.x.abs() < 1e-9 * c.abs() && step.y.abs() < 1e-7 {
-                    break;
-                }
-            }
-        }
+        let rms_paper = (obs
+            .iter()
+            .map(|o| (o.theta - predict_paper(&geo, o, c_paper)).norm_squared())
+            .sum::<f64>()
+            / (2 * n) as f64)
+            .sqrt();
+        // Gauss–Newton on (c, κ) of the configured model, and on c alone (κ = 0).
+        let (c_no_wash, _, _) = gauss_newton(&geo, &obs, c_paper, false);
+        let (c, kappa, info) = if opt.fit_wash {
+            gauss_newton(&geo, &obs, c_no_wash, true)
+        } else {
+            (c_no_wash, 0.0, Matrix2::zeros())
+        };
         let s_final = sse(c, kappa);
         let s2 = s_final / (2 * n - 2) as f64;
         let (coeff_ci95, wash_ci95) = match info.try_inverse() {
@@ -265,6 +321,7 @@ pub fn identify(
             n,
             coeff_config: wc.coeff,
             coeff_paper: c_paper,
+            coeff_no_wash: c_no_wash,
             coeff: c,
             coeff_ci95,
             wash: kappa,
