@@ -10,7 +10,7 @@ use hil::scenario::Scenario;
 use hil::sim::Sim;
 use std::path::PathBuf;
 use whiskerd::config::WhiskerModelConfig;
-use whiskerd::replay::ablation::{ground_offsets, phase_errors, variant_config, AblationOptions};
+use whiskerd::replay::ablation::{phase_errors, variant_config, AblationOptions};
 use whiskerd::replay::run_records;
 
 #[test]
@@ -25,7 +25,9 @@ fn large_deflection_cuts_the_joystick_airflow_error() {
     )
     .unwrap();
     let o = AblationOptions::default();
-    let offsets = ground_offsets(&loaded.vehicle, &records, 0.8);
+    // No calibration file: the pipeline zeroes the whiskers on the ground before take-off
+    // (`daemon.ground_zero_s`, the paper's calibration).
+    let offsets: Vec<[f64; 2]> = Vec::new();
     assert!(loaded.vehicle.filter.whisker_model.large_deflection);
     // The shipped filter (all-on), the same without the whisker-model terms, and the paper.
     let all = variant_config(&loaded.vehicle, "all-on").unwrap();
