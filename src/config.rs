@@ -232,6 +232,13 @@ pub struct WhiskerConfig {
     /// 0 (the default) gives the paper's `eq:whisker_measurement` without wash.
     #[serde(default)]
     pub wash_coeff: f64,
+    /// Pivot to the fins' centre of pressure along the rod [m] (issue 7, beyond the paper):
+    /// the airflow of `eq:rel_airflow_whisker_in_whisker_frame` is that of the fins, at
+    /// `r_s_b + rod_length · z_S`, so the rotation term `ω_b × r` uses their lever arm
+    /// instead of the pivot's (0.08 m more on a guard whisker: 0.16 m/s at 2 rad/s of yaw).
+    /// A ruler measurement. 0 (the default) evaluates it at the pivot, as the paper does.
+    #[serde(default)]
+    pub rod_length: f64,
     /// Magnet polarity.
     pub magnet: MagnetPolarity,
     /// Where the chip is on the I2C bus.
@@ -328,6 +335,15 @@ pub struct WhiskerModelConfig {
     /// (towards the tip) the deflection, and the lever arm shortens by cos |θ|. No new
     /// parameter. Default false.
     pub large_deflection: bool,
+    /// The Earth's magnetic field at the site, NED \[µT\] (a world magnetic model's value),
+    /// or none. Each chip reads the magnet's field plus the Earth's, which `eq:from_b_to_theta`
+    /// books as deflection: ~0.005 rad per 20 µT against a 4.4 mT magnet, changing with the
+    /// attitude. With a value the pipeline subtracts the Earth's field in each chip's axes
+    /// ([`crate::model::earth_field_chip_ut`], attitude from the latest odometry) before
+    /// `eq:from_b_to_theta`, on the ground (so the ground zero holds the rest offset only)
+    /// and in flight. Default: none (the paper: the offset calibration absorbs the field at
+    /// one attitude only).
+    pub earth_field_ned_ut: Option<[f64; 3]>,
 }
 
 /// The thrust-scale state of the filter (issue 7): real thrust = s × the configured
@@ -496,6 +512,10 @@ impl Config {
                 .map_err(|m| v.err(&k("rotation"), &m))?;
             v.positive(&k("coeff"), w.coeff)?;
             v.finite(&k("wash_coeff"), w.wash_coeff)?;
+            v.non_negative(&k("rod_length"), w.rod_length)?;
+            if w.rod_length > 1.0 {
+                return v.fail(&k("rod_length"), "must be at most 1 m");
+            }
             if !(0x0C..=0x0F).contains(&w.i2c.address) {
                 return v.fail(
                     &k("i2c.address"),
@@ -549,6 +569,18 @@ impl Config {
         v.non_negative("filter.ut_beta", f.ut_beta)?;
         v.non_negative("filter.r_theta_rel", f.r_theta_rel)?;
         v.non_negative("filter.wind_gradient", f.wind_gradient)?;
+        if let Some(e) = f.whisker_model.earth_field_ned_ut {
+            for (k, x) in e.iter().enumerate() {
+                let key = format!("filter.whisker_model.earth_field_ned_ut[{k}]");
+                v.finite(&key, *x)?;
+                if x.abs() > 200.0 {
+                    return v.fail(
+                        &key,
+                        "must be within ±200 µT (the Earth's field is 25–65 µT)",
+                    );
+                }
+            }
+        }
         let ts = &f.thrust_scale;
         v.finite("filter.thrust_scale.initial", ts.initial)?;
         if !(ts.initial > 0.3 && ts.initial < 3.0) {

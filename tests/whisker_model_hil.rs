@@ -2,8 +2,9 @@
 //! 30 s of the joystick test flight (`hil/scenarios/joystick_test.toml`, aggressive flight up
 //! to 5.5 m/s, no wind; `hil::recording::record_to_records`): the simulator's rods are
 //! deflected up to ~0.45 rad and the guard whiskers see the airflow along their rods, so
-//! the large-deflection equilibrium must cut the relative-airflow error in the body x/y
-//! axes against the same filter with the paper's small-angle `eq:whisker_measurement`.
+//! the whisker-model terms (large-deflection equilibrium, the Earth's field off the chip
+//! readings, the airflow at the fins) must cut the relative-airflow error in the body x/y
+//! axes against the same filter with the paper's `eq:whisker_measurement`.
 
 use hil::recording::{record_to_records, RecordingOptions};
 use hil::scenario::Scenario;
@@ -14,7 +15,7 @@ use whiskerd::replay::ablation::{phase_errors, variant_config, AblationOptions};
 use whiskerd::replay::run_records;
 
 #[test]
-fn large_deflection_cuts_the_joystick_airflow_error() {
+fn whisker_model_terms_cut_the_joystick_airflow_error() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let loaded = Scenario::load(root.join("hil/scenarios/joystick_test.toml")).unwrap();
     let mut sim = Sim::new(&loaded.scenario, &loaded.vehicle, None).unwrap();
@@ -33,11 +34,14 @@ fn large_deflection_cuts_the_joystick_airflow_error() {
     let all = variant_config(&loaded.vehicle, "all-on").unwrap();
     let mut small_angle = all.clone();
     small_angle.filter.whisker_model = WhiskerModelConfig::default();
+    for w in &mut small_angle.whiskers {
+        w.rod_length = 0.0;
+    }
     let paper = variant_config(&loaded.vehicle, "paper").unwrap();
     let mut rmse = Vec::new();
     for (name, cfg) in [
         ("all-on", &all),
-        ("small-angle", &small_angle),
+        ("no-whisker-model", &small_angle),
         ("paper", &paper),
     ] {
         let run = run_records(cfg, &offsets, &records).unwrap();
@@ -51,15 +55,83 @@ fn large_deflection_cuts_the_joystick_airflow_error() {
         rmse.push(e.airflow.axes());
     }
     let (all, small, paper) = (rmse[0], rmse[1], rmse[2]);
-    // Measured on these 30 s: x/y 0.055/0.063 m/s (small angle 0.093/0.093, paper
-    // 0.100/0.094): ratios 0.59/0.68.
+    // Measured on these 30 s: x/y 0.048/0.048 m/s (without the terms 0.093/0.094, paper
+    // 0.100/0.094): ratios 0.51/0.52.
     for k in 0..2 {
         assert!(
-            all[k] < 0.8 * small[k] && all[k] < 0.8 * paper[k],
+            all[k] < 0.7 * small[k] && all[k] < 0.7 * paper[k],
             "axis {k}: all-on {all:?}, small-angle {small:?}, paper {paper:?}"
         );
-        assert!(all[k] < 0.08, "axis {k}: all-on {all:?}");
+        assert!(all[k] < 0.065, "axis {k}: all-on {all:?}");
     }
     // And the vertical axis no worse than without the term.
     assert!(all[2] <= small[2] + 0.01, "z: {all:?} vs {small:?}");
+}
+
+/// The Earth's-field term against the simulator's chips: at rest in still air (no wash) at
+/// several attitudes, the daemon's θ of a reading with the Earth's field subtracted
+/// (`earth_field_chip_ut`, then `eq:from_b_to_theta`) equals the θ of the same (aligned) chip
+/// without any Earth field, to 2e-5 rad; left in, the field moves θ by up to ~5e-3 rad.
+#[test]
+fn earth_field_term_removes_the_earth_field_from_simulated_chip_readings() {
+    use hil::whisker::{WhiskerArray, WhiskerInputs, WhiskerTruthParams};
+    use nalgebra::{UnitQuaternion, Vector3};
+    use whiskerd::model::{earth_field_chip_ut, field_to_angles};
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let cfg = whiskerd::config::Config::load(root.join("config/hexarotor.toml")).unwrap();
+    let earth = cfg.filter.whisker_model.earth_field_ned_ut.unwrap();
+    let quiet = WhiskerTruthParams {
+        noise_ut: 0.0,
+        corruption_probability: 0.0,
+        // A misaligned chip turns the Earth's field by its misalignment (1 % of the term,
+        // not modelled); aligned here to check the frame and sign exactly.
+        chip_misalignment_sigma_rad: 0.0,
+        earth_field_ned_ut: earth,
+        ..WhiskerTruthParams::default()
+    };
+    let no_earth = WhiskerTruthParams {
+        earth_field_ned_ut: [0.0; 3],
+        ..quiet.clone()
+    };
+    let thrust = vec![0.0; cfg.rotors.len()];
+    let wind = vec![Vector3::zeros(); cfg.whiskers.len()];
+    let mut worst_left_in = 0.0f64;
+    for (roll, pitch, yaw) in [(0.0, 0.0, 0.0), (0.35, -0.25, 0.5), (-0.3, 0.4, 2.5)] {
+        let q = UnitQuaternion::from_euler_angles(roll, pitch, yaw);
+        let inputs = WhiskerInputs {
+            q_wb: q,
+            v_w: Vector3::zeros(),
+            omega_b: Vector3::zeros(),
+            omega_dot_b: Vector3::zeros(),
+            a_w: Vector3::zeros(),
+            gravity_w: Vector3::new(0.0, 0.0, 9.80665),
+            rotor_thrust: &thrust,
+            wind_at_sensor_w: &wind,
+        };
+        let mut with = WhiskerArray::new(&cfg, &quiet, 3).unwrap();
+        let mut without = WhiskerArray::new(&cfg, &no_earth, 3).unwrap();
+        let a = with.settle(&inputs).unwrap().to_vec();
+        let b = without.settle(&inputs).unwrap().to_vec();
+        for (k, w) in cfg.whiskers.iter().enumerate() {
+            let r_bs = *w
+                .rotation
+                .to_rotation()
+                .unwrap()
+                .to_rotation_matrix()
+                .matrix();
+            let e_c = earth_field_chip_ut(&q, &r_bs, &Vector3::from(earth));
+            let th_corr = field_to_angles(&(a[k].b_chip_clean_ut - e_c), w.magnet).unwrap();
+            let th_raw = field_to_angles(&a[k].b_chip_clean_ut, w.magnet).unwrap();
+            let th_ref = field_to_angles(&b[k].b_chip_clean_ut, w.magnet).unwrap();
+            assert!(
+                (th_corr - th_ref).norm() < 2e-5,
+                "sensor {k} at {roll}/{pitch}/{yaw}: corrected {th_corr} vs {th_ref}"
+            );
+            worst_left_in = worst_left_in.max((th_raw - th_ref).norm());
+        }
+    }
+    assert!(
+        worst_left_in > 3e-3,
+        "the Earth's field moves θ by {worst_left_in}"
+    );
 }

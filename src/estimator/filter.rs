@@ -234,6 +234,7 @@ impl WindForceFilter {
         })?;
         let mut whiskers = [WhiskerGeometry {
             r_s_b: Vector3::zeros(),
+            r_air_b: Vector3::zeros(),
             r_bs: nalgebra::Matrix3::identity(),
             coeff: 0.0,
             wash: 0.0,

@@ -141,6 +141,7 @@ pub fn build_flight(
         .map(|w| (w.id, w.magnet))
         .collect();
     let mut ground = crate::pipeline::GroundZero::new(cfg, offsets);
+    let mut earth = crate::pipeline::lstm_source::EarthCorrection::new(cfg);
     let rotors = crate::model::RotorModel::from_config(cfg)?;
     let mut inputs = LstmInputs::new(cfg)?;
     let mut frontend = Frontend::new(cfg);
@@ -160,6 +161,7 @@ pub fn build_flight(
         }
         InputKind::Odometry(o) => {
             ground.on_odometry(&o.v_w);
+            earth.on_odometry(&o.q_wb);
             odometry.push((i.t_us, o));
         }
         InputKind::Whiskers(w) => {
@@ -167,7 +169,7 @@ pub fn build_flight(
             let mut raw = [None; MAX_WHISKERS];
             for r in w.readings() {
                 if let Some(k) = slots.iter().position(|s| s.0 == r.sensor_id) {
-                    raw[k] = reading_theta(r, slots[k].1, &Vector2::zeros());
+                    raw[k] = reading_theta(&earth.reading(k, r), slots[k].1, &Vector2::zeros());
                 }
             }
             ground.on_cycle(i.t_us, &raw);

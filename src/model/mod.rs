@@ -24,6 +24,6 @@ pub use dynamics::{quaternion_derivative, RigidBody};
 pub use rotor::{ControlInput, RotorError, RotorModel, MAX_ROTORS};
 pub use wash::prop_wash_b;
 pub use whisker::{
-    field_to_angles, lumped_coefficient, whisker_deflection, whisker_deflection_tilted, FieldError,
-    WhiskerGeometry, MAX_AXIAL_GAIN,
+    earth_field_chip_ut, field_to_angles, lumped_coefficient, whisker_deflection,
+    whisker_deflection_tilted, FieldError, WhiskerGeometry, MAX_AXIAL_GAIN,
 };

@@ -126,11 +126,35 @@ pub fn field_to_angles(
     Ok(Vector2::new(-b.y.atan2(b.z), b.x.atan2(b.z)))
 }
 
+/// The Earth's magnetic field in a whisker chip's axes \[same unit as `earth_w`\] (issue 7,
+/// beyond the paper), for the vehicle attitude `q_wb` (body → world) and the sensor
+/// rotation `r_bs` (S → B).
+///
+/// `eq:from_b_to_theta` assumes the chip sees the magnet only. The magnet hangs below the
+/// spring's pivot and swings opposite to the rod, so the field at the chip turns away from
+/// the tilt: the chip is mounted turned by 180° about the rod (chip x, y = −x_S, −y_S, chip
+/// z = z_S) for `eq:from_b_to_theta` to give the rod's angles in S. In those axes the Earth's
+/// field is `diag(−1, −1, 1) R_B^Sᵀ R_W^Bᵀ b_E,w`; subtracting it from the reading (before
+/// the polarity flip) leaves the magnet's field.
+#[inline]
+pub fn earth_field_chip_ut(
+    q_wb: &nalgebra::UnitQuaternion<f64>,
+    r_bs: &Matrix3<f64>,
+    earth_w: &Vector3<f64>,
+) -> Vector3<f64> {
+    let e_s = r_bs.tr_mul(&q_wb.inverse_transform_vector(earth_w));
+    Vector3::new(-e_s.x, -e_s.y, e_s.z)
+}
+
 /// Pose and coefficient of one whisker, precomputed from its configuration.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WhiskerGeometry {
     /// Sensor base position in body FRD, `r_s_b` \[m\].
     pub r_s_b: Vector3<f64>,
+    /// Where the sensor's airflow is evaluated, body FRD \[m\]: the fins' centre of
+    /// pressure `r_s_b + rod_length · z_S` (`whiskers[i].rod_length`; the pivot for 0, the
+    /// paper).
+    pub r_air_b: Vector3<f64>,
     /// Rotation matrix S → B (`R_B^S`).
     pub r_bs: Matrix3<f64>,
     /// Lumped coefficient c_i \[rad/(m/s)²\].
@@ -149,8 +173,10 @@ impl WhiskerGeometry {
     /// which validation rules out).
     pub fn from_config(w: &WhiskerConfig) -> Option<Self> {
         let q = w.rotation.to_rotation().ok()?;
+        let r_s_b = Vector3::from(w.position_b);
         Some(Self {
-            r_s_b: Vector3::from(w.position_b),
+            r_s_b,
+            r_air_b: r_s_b + q * Vector3::z() * w.rod_length,
             r_bs: *q.to_rotation_matrix().matrix(),
             coeff: w.coeff,
             wash: w.wash_coeff,
@@ -180,11 +206,11 @@ impl WhiskerGeometry {
     }
 
     /// Predicted deflection from the body airflow and angular rate:
-    /// `eq:rel_airflow_whisker_in_whisker_frame` then `eq:whisker_measurement` (or its
+    /// `eq:rel_airflow_whisker_in_whisker_frame` (at the fins, [`Self::r_air_b`]) then `eq:whisker_measurement` (or its
     /// large-deflection form, [`Self::deflection_s`]).
     #[inline]
     pub fn deflection(&self, v_inf_b: &Vector3<f64>, omega_b: &Vector3<f64>) -> Vector2<f64> {
-        let v_s = airflow_at_whisker_s(v_inf_b, omega_b, &self.r_s_b, &self.r_bs);
+        let v_s = airflow_at_whisker_s(v_inf_b, omega_b, &self.r_air_b, &self.r_bs);
         self.deflection_s(&v_s)
     }
 
@@ -254,6 +280,7 @@ mod tests {
         // rotation) the wash κ √(T/n) e3_B is airflow along −x_S: θ_y = −c w².
         let g = WhiskerGeometry {
             r_s_b: Vector3::new(0.36, 0.0, -0.02),
+            r_air_b: Vector3::new(0.36, 0.0, -0.02),
             r_bs: Matrix3::from_columns(&[
                 Vector3::new(0.0, 0.0, -1.0),
                 Vector3::new(0.0, 1.0, 0.0),
@@ -357,6 +384,7 @@ mod tests {
         // towards the base and amplifies the (negative) θ_y the downflow causes.
         let g = WhiskerGeometry {
             r_s_b: Vector3::new(0.36, 0.0, -0.02),
+            r_air_b: Vector3::new(0.36, 0.0, -0.02),
             r_bs: Matrix3::from_columns(&[
                 Vector3::new(0.0, 0.0, -1.0),
                 Vector3::new(0.0, 1.0, 0.0),
@@ -385,6 +413,38 @@ mod tests {
             "{tilted}"
         );
         assert!(tilted.x.abs() < 1e-15);
+    }
+
+    #[test]
+    fn rotation_airflow_is_taken_at_the_fins() {
+        // The front guard whisker (pivot 0.36 m ahead, rod along +x_B, 0.08 m to the fins;
+        // x_S = −z_B, y_S = y_B) yawing at 2 rad/s in still air: the fins move at
+        // ω × r = (0, 2 · 0.44, 0), the air flows past them at −0.88 m/s along y_S, and
+        // θx = −c |v| v_s.y = c · 0.88² (the pivot's lever would give c · 0.72²).
+        let toml = include_str!("../../config/hexarotor.toml");
+        let cfg = crate::config::Config::from_toml_str(toml, "h.toml").unwrap();
+        let mut w = cfg.whiskers[1].clone();
+        w.rod_length = 0.08;
+        let g = WhiskerGeometry::from_config(&w).unwrap();
+        assert!(
+            (g.r_air_b - Vector3::new(0.44, 0.0, -0.02)).norm() < 1e-12,
+            "{}",
+            g.r_air_b
+        );
+        let omega = Vector3::new(0.0, 0.0, 2.0);
+        let th = g.deflection(&Vector3::zeros(), &omega);
+        let c = w.coeff;
+        assert!(
+            (th - Vector2::new(c * 0.88 * 0.88, 0.0)).norm() < 1e-6 * c,
+            "{th}"
+        );
+        w.rod_length = 0.0;
+        let at_pivot = WhiskerGeometry::from_config(&w).unwrap();
+        let th = at_pivot.deflection(&Vector3::zeros(), &omega);
+        assert!(
+            (th - Vector2::new(c * 0.72 * 0.72, 0.0)).norm() < 1e-6 * c,
+            "{th}"
+        );
     }
 
     #[test]

@@ -26,6 +26,58 @@ pub enum LstmStep {
     Incomplete,
 }
 
+/// The Earth's-field correction of the whisker readings (issue 7, beyond the paper;
+/// `filter.whisker_model.earth_field_ned_ut`): the Earth's field in each chip's axes
+/// ([`crate::model::earth_field_chip_ut`]) at the attitude of the latest odometry sample,
+/// subtracted from the reading before `eq:from_b_to_theta`. The pipeline, the LSTM dataset
+/// builder and the sysid recordings each feed one in time order, so they see the same θ.
+/// Without a configured field (or before the first odometry sample) readings pass unchanged.
+#[derive(Debug, Clone, Copy)]
+pub struct EarthCorrection {
+    earth_w: Option<Vector3<f64>>,
+    r_bs: [nalgebra::Matrix3<f64>; crate::estimator::MAX_WHISKERS],
+    q_wb: Option<nalgebra::UnitQuaternion<f64>>,
+}
+
+impl EarthCorrection {
+    /// For the whiskers of `cfg` (config order).
+    pub fn new(cfg: &Config) -> Self {
+        let mut r_bs = [nalgebra::Matrix3::identity(); crate::estimator::MAX_WHISKERS];
+        for (r, w) in r_bs.iter_mut().zip(&cfg.whiskers) {
+            if let Ok(q) = w.rotation.to_rotation() {
+                *r = *q.to_rotation_matrix().matrix();
+            }
+        }
+        Self {
+            earth_w: cfg
+                .filter
+                .whisker_model
+                .earth_field_ned_ut
+                .map(Vector3::from),
+            r_bs,
+            q_wb: None,
+        }
+    }
+
+    /// The attitude of an odometry sample (body → world).
+    pub fn on_odometry(&mut self, q_wb: &nalgebra::UnitQuaternion<f64>) {
+        self.q_wb = Some(*q_wb);
+    }
+
+    /// The reading of whisker `slot` (config order) with the Earth's field taken off.
+    pub fn reading(&self, slot: usize, r: &WhiskerReading) -> WhiskerReading {
+        let (Some(e), Some(q), Some(r_bs)) = (self.earth_w, self.q_wb, self.r_bs.get(slot)) else {
+            return *r;
+        };
+        let e_c = crate::model::earth_field_chip_ut(&q, r_bs, &e);
+        let mut out = *r;
+        for k in 0..3 {
+            out.b_ut[k] = (f64::from(r.b_ut[k]) - e_c[k]) as f32;
+        }
+        out
+    }
+}
+
 /// θ of one reading (`eq:from_b_to_theta` with the sensor's magnet polarity, minus its
 /// calibrated offset), `None` for a reading flagged not OK or unusable or with a field the
 /// angles are undefined for. The pipeline's whisker path and the LSTM dataset builder

@@ -126,6 +126,8 @@ pub struct Pipeline {
     last_airflow: AirflowSource,
     /// The whisker offsets: calibrated, then zeroed on the ground.
     ground: GroundZero,
+    /// The Earth's field taken off the readings (`filter.whisker_model.earth_field_ned_ut`).
+    earth: lstm_source::EarthCorrection,
 }
 
 fn us(s: f64) -> u64 {
@@ -198,6 +200,7 @@ impl Pipeline {
             counters: PipelineCounters::default(),
             lstm: None,
             last_airflow: AirflowSource::WhiskerModel,
+            earth: lstm_source::EarthCorrection::new(cfg),
             ground: GroundZero::new(cfg, offsets),
         })
     }
@@ -374,6 +377,7 @@ impl Pipeline {
 
     fn on_odometry(&mut self, t: u64, o: &crate::estimator::Odometry) {
         self.last_odometry_us = Some(t);
+        self.earth.on_odometry(&o.q_wb);
         self.ground.on_odometry(&o.v_w);
         let fresh_motors = !self.motors_stale(t);
         let needs_init = self.held || self.filter.status() != FilterStatus::Running;
@@ -421,7 +425,9 @@ impl Pipeline {
                 self.counters.whisker_rejects += 1;
                 continue;
             };
-            match lstm_source::reading_theta(r, self.slots[i].polarity, &Vector2::zeros()) {
+            // eq:from_b_to_theta on the magnet's field: the Earth's in the chip axes off.
+            let r = self.earth.reading(i, r);
+            match lstm_source::reading_theta(&r, self.slots[i].polarity, &Vector2::zeros()) {
                 Some(th) => {
                     raw[i] = Some(th);
                     self.slots[i].last_ok_us = Some(t);

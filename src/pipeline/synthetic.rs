@@ -12,8 +12,9 @@ use crate::estimator::{ControlInput, WhiskerAngles};
 use crate::model::RotorModel;
 use nalgebra::{Matrix4, SMatrix, Vector3, Vector4};
 
-/// |b| of the magnet at rest [µT] (any value: the angles depend on ratios only).
-const B0_UT: f64 = 40.0;
+/// |b| of the magnet at rest [µT] (a 2e-3 A m² magnet 4.5 mm above the chip; the angles
+/// depend on ratios only, except against the Earth's field).
+const B0_UT: f64 = 4400.0;
 
 /// UNIX-like start of the synthetic timeline [µs] (the daemon's timeline is UNIX time).
 pub const T0_US: u64 = 1_700_000_000_000_000;
@@ -25,6 +26,10 @@ pub struct Encoder {
     pwm: Vec<(f64, f64, u8)>,
     polarity: Vec<(u8, f64)>,
     offsets: Vec<[f64; 2]>,
+    /// Rotation S → B per whisker (for the Earth's field in the chip axes).
+    r_bs: Vec<nalgebra::Matrix3<f64>>,
+    /// The Earth's field NED [µT] the chips see (`filter.whisker_model.earth_field_ned_ut`).
+    earth_w: Option<Vector3<f64>>,
 }
 
 impl Encoder {
@@ -61,6 +66,22 @@ impl Encoder {
             } else {
                 offsets.to_vec()
             },
+            r_bs: cfg
+                .whiskers
+                .iter()
+                .map(|w| {
+                    *w.rotation
+                        .to_rotation()
+                        .unwrap()
+                        .to_rotation_matrix()
+                        .matrix()
+                })
+                .collect(),
+            earth_w: cfg
+                .filter
+                .whisker_model
+                .earth_field_ned_ut
+                .map(Vector3::from),
         }
     }
 
@@ -77,14 +98,29 @@ impl Encoder {
         MotorPwm { pwm_us: pwm }
     }
 
-    /// Fields whose angles (`eq:from_b_to_theta`) minus the offsets are `theta`.
+    /// Fields whose angles (`eq:from_b_to_theta`) minus the offsets are `theta`, for a level
+    /// vehicle facing north ([`Self::whiskers_at`] with the identity attitude).
     pub fn whiskers(&self, angles: &WhiskerAngles) -> WhiskerCycle {
+        self.whiskers_at(angles, &nalgebra::UnitQuaternion::identity())
+    }
+
+    /// Fields whose angles (`eq:from_b_to_theta`) minus the offsets are `theta`, plus the
+    /// Earth's field in each chip's axes at the attitude `q_wb` when the configuration has
+    /// one (`filter.whisker_model.earth_field_ned_ut`, which the pipeline subtracts again).
+    pub fn whiskers_at(
+        &self,
+        angles: &WhiskerAngles,
+        q_wb: &nalgebra::UnitQuaternion<f64>,
+    ) -> WhiskerCycle {
         let mut c = WhiskerCycle::default();
         for (i, &(id, sign)) in self.polarity.iter().enumerate() {
             let Some(th) = angles.theta[i] else { continue };
             let (tx, ty) = (th.x + self.offsets[i][0], th.y + self.offsets[i][1]);
             let bz = B0_UT / (1.0 + tx.tan().powi(2) + ty.tan().powi(2)).sqrt();
-            let b = Vector3::new(bz * ty.tan(), -bz * tx.tan(), bz) * sign;
+            let mut b = Vector3::new(bz * ty.tan(), -bz * tx.tan(), bz) * sign;
+            if let Some(e) = &self.earth_w {
+                b += crate::model::earth_field_chip_ut(q_wb, &self.r_bs[i], e);
+            }
             c.push(WhiskerReading {
                 sensor_id: id,
                 status: whisker_status::OK,
@@ -112,6 +148,7 @@ pub fn fly(cfg: &Config, scenario: Scenario, seed: u64, duration_s: f64, enc: &E
     // Start the timeline at a UNIX-like epoch, as the daemon's clock does.
     let t0 = T0_US;
     while run.time_us() < end {
+        let q_wb = run.truth().state.q_wb;
         if run.time_us().is_multiple_of(10_000) {
             let mut tr = run.truth();
             tr.t_us += t0;
@@ -122,7 +159,7 @@ pub fn fly(cfg: &Config, scenario: Scenario, seed: u64, duration_s: f64, enc: &E
             let kind = match e {
                 Event::Control(_, u) => InputKind::Motors(enc.motors(&u)),
                 Event::Odometry(_, o) => InputKind::Odometry(o),
-                Event::Whiskers(_, w) => InputKind::Whiskers(enc.whiskers(&w)),
+                Event::Whiskers(_, w) => InputKind::Whiskers(enc.whiskers_at(&w, &q_wb)),
                 Event::Airflow(..) => continue,
             };
             inputs.push(Input { t_us, kind });

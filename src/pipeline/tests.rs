@@ -91,9 +91,19 @@ fn encoder_round_trips_through_the_rotor_model_and_b_to_theta() {
     let c = enc.whiskers(&a);
     let mut p = Pipeline::new(&cfg, &[[0.01, -0.02]; 4]).unwrap();
     let slot = &p.slots[2];
-    let th =
-        lstm_source::reading_theta(&c.readings()[0], slot.polarity, &p.whisker_offset(2)).unwrap();
+    // The encoder adds the Earth's field at the (level, north) attitude; the pipeline takes
+    // it off before eq:from_b_to_theta.
+    let mut earth = lstm_source::EarthCorrection::new(&cfg);
+    earth.on_odometry(&nalgebra::UnitQuaternion::identity());
+    let clean = earth.reading(2, &c.readings()[0]);
+    let th = lstm_source::reading_theta(&clean, slot.polarity, &p.whisker_offset(2)).unwrap();
     assert!((th - Vector2::new(0.1, -0.2)).norm() < 1e-6, "{th}");
+    let raw =
+        lstm_source::reading_theta(&c.readings()[0], slot.polarity, &p.whisker_offset(2)).unwrap();
+    assert!(
+        (raw - th).norm() > 1e-3,
+        "the Earth's field is in the reading: {raw}"
+    );
     // Bad status bits make the reading unusable.
     let mut r = c.readings()[0];
     r.status = whisker_status::OK | whisker_status::OUTLIER;

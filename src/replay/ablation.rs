@@ -10,8 +10,10 @@
 //! - `thrust-scale`: `filter.thrust_scale` as configured, adaptation included (paper: s = 1,
 //!   not adapted);
 //! - `wash`: `whiskers[i].wash_coeff` as configured (paper: 0);
-//! - `whisker-model`: `filter.whisker_model` as configured (the large-deflection
-//!   equilibrium of the whisker measurement; paper: off, `eq:whisker_measurement`).
+//! - `whisker-model`: `filter.whisker_model` and `whiskers[i].rod_length` as configured (the
+//!   large-deflection equilibrium of the whisker measurement, the Earth's field taken off
+//!   the chip readings, the airflow at the fins; paper: off, none and 0,
+//!   `eq:whisker_measurement` at the pivot).
 //!
 //! Every variant but `all-on` also uses the paper's constant whisker noise
 //! (`filter.r_theta_rel = 0`).
@@ -70,6 +72,9 @@ pub fn variant_config(cfg: &Config, variant: &str) -> Option<Config> {
     }
     if !keep("whisker-model") {
         c.filter.whisker_model = crate::config::WhiskerModelConfig::default();
+        for w in &mut c.whiskers {
+            w.rod_length = 0.0;
+        }
     }
     if variant != "all-on" {
         c.filter.r_theta_rel = 0.0;
@@ -368,12 +373,17 @@ mod tests {
             0.05
         );
         assert!(full.filter.whisker_model.large_deflection);
+        assert!(full.whiskers.iter().all(|w| w.rod_length > 0.0));
         for v in ["paper", "rotor-drag", "thrust-scale", "wash"] {
             let c = variant_config(&full, v).unwrap();
             assert!(!c.filter.whisker_model.large_deflection, "{v}");
+            assert!(c.whiskers.iter().all(|w| w.rod_length == 0.0), "{v}");
         }
         let wm = variant_config(&full, "whisker-model").unwrap();
         assert_eq!(wm.filter.whisker_model, full.filter.whisker_model);
+        for (a, b) in wm.whiskers.iter().zip(&full.whiskers) {
+            assert_eq!(a.rod_length, b.rod_length);
+        }
         assert_eq!(wm.drag.rotor_drag_coeff, 0.0);
         assert!(wm.whiskers.iter().all(|w| w.wash_coeff == 0.0));
         let all = variant_config(&full, "all-on").unwrap();

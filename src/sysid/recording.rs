@@ -23,7 +23,7 @@ use super::{Flight, Sample, SysidError, MAX_ROTORS};
 use crate::config::Config;
 use crate::model::RotorModel;
 use crate::pipeline::frontend::Frontend;
-use crate::pipeline::lstm_source::reading_theta;
+use crate::pipeline::lstm_source::{reading_theta, EarthCorrection};
 use crate::pipeline::{GroundZero, Input, InputKind, WhiskerCycle};
 use crate::record::Record;
 use nalgebra::{Vector2, Vector3};
@@ -111,16 +111,18 @@ impl fmt::Display for LoadReport {
     }
 }
 
-/// θ per configured whisker (config order) of a cycle; NaN where missing or unusable.
-fn cycle_theta(cfg: &Config, cycle: &WhiskerCycle) -> Vec<Vector2<f64>> {
+/// θ per configured whisker (config order) of a cycle (the Earth's field taken off as the
+/// pipeline does, [`EarthCorrection`]); NaN where missing or unusable.
+fn cycle_theta(cfg: &Config, earth: &EarthCorrection, cycle: &WhiskerCycle) -> Vec<Vector2<f64>> {
     cfg.whiskers
         .iter()
-        .map(|w| {
+        .enumerate()
+        .map(|(k, w)| {
             cycle
                 .readings()
                 .iter()
                 .find(|r| r.sensor_id == w.id)
-                .and_then(|r| reading_theta(r, w.magnet, &Vector2::zeros()))
+                .and_then(|r| reading_theta(&earth.reading(k, r), w.magnet, &Vector2::zeros()))
                 .unwrap_or_else(|| Vector2::repeat(f64::NAN))
         })
         .collect()
@@ -165,10 +167,15 @@ pub fn flight_from_records(
     };
 
     // Whisker cycles in time order, for nearest-in-time lookup.
+    let mut earth = EarthCorrection::new(cfg);
     let cycles: Vec<(u64, Vec<Vector2<f64>>)> = inputs
         .iter()
         .filter_map(|i| match &i.kind {
-            InputKind::Whiskers(c) => Some((i.t_us, cycle_theta(cfg, c))),
+            InputKind::Odometry(o) => {
+                earth.on_odometry(&o.q_wb);
+                None
+            }
+            InputKind::Whiskers(c) => Some((i.t_us, cycle_theta(cfg, &earth, c))),
             _ => None,
         })
         .collect();
@@ -248,6 +255,7 @@ pub fn flight_from_records(
         * cfg.vehicle.mass
         * cfg.vehicle.gravity;
     let zeroing = opt.calibrate_on_ground && ground.enabled();
+    let mut earth = EarthCorrection::new(cfg);
     for input in inputs.iter().take_while(|_| zeroing) {
         match &input.kind {
             InputKind::Motors(m) => {
@@ -266,9 +274,12 @@ pub fn flight_from_records(
                     break;
                 }
             }
-            InputKind::Odometry(o) => ground.on_odometry(&o.v_w),
+            InputKind::Odometry(o) => {
+                ground.on_odometry(&o.v_w);
+                earth.on_odometry(&o.q_wb);
+            }
             InputKind::Whiskers(c) => {
-                let th = cycle_theta(cfg, c);
+                let th = cycle_theta(cfg, &earth, c);
                 let mut raw = [None; crate::estimator::MAX_WHISKERS];
                 for (r, t) in raw.iter_mut().zip(&th) {
                     *r = Some(*t);

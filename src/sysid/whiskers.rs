@@ -4,7 +4,7 @@
 //! From flights without wind (`v_wind = 0`, so `v_inf_w = −v_w`), per sensor `i` the model
 //!
 //! `θ_i = c_i |v_s| [−v_s.y, v_s.x]` (`eq:whisker_measurement`),
-//! `v_s = R_B^Sᵀ (−R_W^Bᵀ v_w − ω_b × r_s_b + v_wash_b)`
+//! `v_s = R_B^Sᵀ (−R_W^Bᵀ v_w − ω_b × r + v_wash_b)` (r: the fins, `r_s_b + rod_length z_S`)
 //! (`eq:rel_airflow_whisker_in_whisker_frame` plus [`crate::model::prop_wash_b`] with
 //! coefficient κ_i), is fitted in the least-squares sense over the whole flight: the
 //! paper's per-sample formula `c = |θ| / (|v_s| |[−v_s.y, v_s.x]|)` becomes the linear LS
@@ -236,7 +236,7 @@ pub fn identify(
                     .collect();
                 // Airflow at the sensor without wash, body frame (rotation lever arm included).
                 let v_inf_b =
-                    -s.q_wb.inverse_transform_vector(&s.v_w) - s.omega_b.cross(&geo.r_s_b);
+                    -s.q_wb.inverse_transform_vector(&s.v_w) - s.omega_b.cross(&geo.r_air_b);
                 obs.push(Obs {
                     theta: *th,
                     v_b: v_inf_b,
