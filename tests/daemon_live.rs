@@ -272,21 +272,11 @@ fn check(o: &Outcome) {
     assert!(xy(&hover.wind_mean_err) < 0.5, "hover {hover:?}");
     assert!(hover.touch < 0.5, "hover {hover:?}");
     assert!(wind.wind_truth.norm() > 3.0, "blowers off? {wind:?}");
-    // The blowers' jets are narrower than the frame: the rear guard whiskers 0.3–0.4 m off
-    // the axis see less wind than the centre of mass (simulated, 12–16 s: 2.8 m/s at the rear
-    // whiskers, 3.4 m/s at the top and front ones, 3.6 m/s at the centre of mass). The shipped large-deflection whisker
-    // model (issue 7) reads that lower local wind faithfully where the paper's small-angle
-    // model over-read those whiskers (their airflow runs along the rod towards the base,
-    // which amplifies the deflection) and so happened to compensate: measured wind error
-    // 0.58–0.76 m/s and drag error 0.65–0.73 N here (0.52 m/s, 0.46 N with the small-angle
-    // model). With a uniform 3.6 m/s wind the large-deflection model is the better one
-    // (four-phase drag error 0.26 → 0.20 N, spurious touch 0.28 → 0.23 N). Same in the
-    // pull phase below.
-    assert!(xy(&wind.wind_mean_err) < 0.9, "wind {wind:?}");
+    assert!(xy(&wind.wind_mean_err) < 0.6, "wind {wind:?}");
     assert!(wind.touch < 0.8, "wind {wind:?}");
-    assert!(xy(&wind.drag_mean_err) < 0.9, "wind drag {wind:?}");
+    assert!(xy(&wind.drag_mean_err) < 0.45, "wind drag {wind:?}");
     assert!(pull.touch_truth.norm() > 3.4, "no pull? {pull:?}");
-    assert!(xy(&pull.wind_mean_err) < 0.9, "pull {pull:?}");
+    assert!(xy(&pull.wind_mean_err) < 0.6, "pull {pull:?}");
     assert!(pull.touch < 0.9, "pull {pull:?}");
     for p in [&hover, &wind, &pull] {
         assert!(p.wind_mean_err.z.abs() < 0.4, "{p:?}");

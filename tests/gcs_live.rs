@@ -142,10 +142,7 @@ fn pymavlink_decodes_a_live_daemon() {
         // Mean horizontal error of wind and drag, max horizontal error of the touch
         // force, over each window (the truth has 10 % turbulence the filter smooths; the
         // vertical axis carries the issue-7 model errors and is not checked here).
-        // Wind and drag loose as in `daemon_live`: the blowers' jets are narrower than the
-        // frame and the large-deflection whisker model (issue 7) reads the lower wind at the
-        // rear guard whiskers (0.6 m/s and 0.45 N with the small-angle model).
-        "tolerances": {"wind_xy_mean": 0.9, "drag_xy_mean": 0.9, "touch_xy_max": 1.0},
+        "tolerances": {"wind_xy_mean": 0.6, "drag_xy_mean": 0.45, "touch_xy_max": 1.0},
         "truth": rows,
         "recording": summary.recording,
         "recorded_counts": recorded_counts,

@@ -4,7 +4,8 @@
 //! deflected up to ~0.45 rad and the guard whiskers see the airflow along their rods, so
 //! the whisker-model terms (large-deflection equilibrium, the Earth's field off the chip
 //! readings, the airflow at the fins) must cut the relative-airflow error in the body x/y
-//! axes against the same filter with the paper's `eq:whisker_measurement`.
+//! axes against the same filter with the paper's `eq:whisker_measurement` (the large
+//! deflection is off in the shipped configuration, see `config/hexarotor.toml`).
 
 use hil::recording::{record_to_records, RecordingOptions};
 use hil::scenario::Scenario;
@@ -29,19 +30,25 @@ fn whisker_model_terms_cut_the_joystick_airflow_error() {
     // No calibration file: the pipeline zeroes the whiskers on the ground before take-off
     // (`daemon.ground_zero_s`, the paper's calibration).
     let offsets: Vec<[f64; 2]> = Vec::new();
-    assert!(loaded.vehicle.filter.whisker_model.large_deflection);
-    // The shipped filter (all-on), the same without the whisker-model terms, and the paper.
-    let all = variant_config(&loaded.vehicle, "all-on").unwrap();
-    let mut small_angle = all.clone();
-    small_angle.filter.whisker_model = WhiskerModelConfig::default();
-    for w in &mut small_angle.whiskers {
+    // The shipped filter (all-on: the Earth's field and the airflow at the fins, the large
+    // deflection off), the same with the large deflection on, without any whisker-model
+    // term, and the paper.
+    let shipped = variant_config(&loaded.vehicle, "all-on").unwrap();
+    assert!(shipped.filter.whisker_model.earth_field_ned_ut.is_some());
+    assert!(shipped.whiskers.iter().all(|w| w.rod_length > 0.0));
+    let mut all = shipped.clone();
+    all.filter.whisker_model.large_deflection = true;
+    let mut none = shipped.clone();
+    none.filter.whisker_model = WhiskerModelConfig::default();
+    for w in &mut none.whiskers {
         w.rod_length = 0.0;
     }
     let paper = variant_config(&loaded.vehicle, "paper").unwrap();
     let mut rmse = Vec::new();
     for (name, cfg) in [
-        ("all-on", &all),
-        ("no-whisker-model", &small_angle),
+        ("all terms", &all),
+        ("shipped", &shipped),
+        ("no whisker model", &none),
         ("paper", &paper),
     ] {
         let run = run_records(cfg, &offsets, &records).unwrap();
@@ -54,18 +61,24 @@ fn whisker_model_terms_cut_the_joystick_airflow_error() {
         assert!(e.airflow.n > 200, "{name}: {}", e.airflow.n);
         rmse.push(e.airflow.axes());
     }
-    let (all, small, paper) = (rmse[0], rmse[1], rmse[2]);
-    // Measured on these 30 s: x/y 0.048/0.048 m/s (without the terms 0.093/0.094, paper
-    // 0.100/0.094): ratios 0.51/0.52.
+    let (all, shipped, none, paper) = (rmse[0], rmse[1], rmse[2], rmse[3]);
+    // Measured on these 30 s: all terms x/y 0.048/0.048 m/s, shipped 0.090/0.075, without
+    // the terms 0.093/0.094, paper 0.100/0.094.
     for k in 0..2 {
         assert!(
-            all[k] < 0.7 * small[k] && all[k] < 0.7 * paper[k],
-            "axis {k}: all-on {all:?}, small-angle {small:?}, paper {paper:?}"
+            all[k] < 0.7 * none[k] && all[k] < 0.7 * paper[k],
+            "axis {k}: all terms {all:?}, none {none:?}, paper {paper:?}"
         );
-        assert!(all[k] < 0.065, "axis {k}: all-on {all:?}");
+        assert!(all[k] < 0.065, "axis {k}: all terms {all:?}");
+        assert!(
+            shipped[k] <= none[k] + 0.005,
+            "axis {k}: {shipped:?} vs {none:?}"
+        );
     }
-    // And the vertical axis no worse than without the term.
-    assert!(all[2] <= small[2] + 0.01, "z: {all:?} vs {small:?}");
+    // The Earth's field term: the lateral axis (the rods' tilt against the Earth's field).
+    assert!(shipped[1] < none[1] - 0.01, "y: {shipped:?} vs {none:?}");
+    // And the vertical axis no worse than without the terms.
+    assert!(all[2] <= none[2] + 0.01, "z: {all:?} vs {none:?}");
 }
 
 /// The Earth's-field term against the simulator's chips: at rest in still air (no wash) at

@@ -105,9 +105,13 @@ fn drag_whiskers_and_thrust_recover_the_simulated_truth() {
     let d = drag::identify(&flights, &cfg, &drag::DragOptions::default()).unwrap();
     eprintln!("{d}");
     // Whiskers.
+    // The whisker fit with the large-deflection equilibrium (`filter.whisker_model`, off in
+    // the shipped configuration).
+    let mut cfg_ld = cfg.clone();
+    cfg_ld.filter.whisker_model.large_deflection = true;
     let w = whiskers::identify(
         &flights,
-        &cfg,
+        &cfg_ld,
         &whiskers::WhiskerOptions {
             thrust_scale: th.scale(),
             ..Default::default()
@@ -132,10 +136,9 @@ fn drag_whiskers_and_thrust_recover_the_simulated_truth() {
             s.exponent
         );
         // The paper's model (no wash term) meets the 5 %. The joint (c, κ) fit of
-        // the shipped whisker model (large-deflection equilibrium, wash) meets 2 %
+        // the large-deflection equilibrium with the wash meets 2 %
         // (measured: +0.6, +0.1, −0.2, −0.2 %; with the small-angle model −8.4 to −2.9 %:
         // the shortened lever at the circles' 0.3–0.45 rad pulled c low).
-        assert!(cfg.filter.whisker_model.large_deflection);
         assert!(
             rel(s.coeff, c_true) < 0.02,
             "sensor {}: joint fit c {} vs {c_true}",

@@ -998,9 +998,9 @@ mod tests {
         assert!(f.counters.whiskers.rejected_gate >= gated + 15);
         assert_eq!(f.counters.whisker_soft_fusions, 0);
         // After WHISKER_REJECTIONS_BEFORE_RESET rejections the soft gate fuses them and the
-        // wind comes back (measured with the shipped large-deflection whisker model: within
-        // 0.3 m/s ~4 s after the knock, the small-angle model's smaller innovations ~2.5 s).
-        run_to(&mut f, &mut gen, 9_000_000);
+        // wind comes back (with `filter.whisker_model.large_deflection` on it takes ~4 s: its
+        // larger innovations inflate the soft fusions' noise more).
+        run_to(&mut f, &mut gen, 6_000_000);
         assert!(f.counters.whisker_soft_fusions > 0);
         let err = (f.x.v_wind_w - Vector3::new(3.0, 0.0, 0.0)).norm();
         assert!(err < 0.3, "wind error {err} after the soft fusions");

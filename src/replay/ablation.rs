@@ -372,11 +372,14 @@ mod tests {
             variant_config(&noisy, "all-on").unwrap().filter.r_theta_rel,
             0.05
         );
-        assert!(full.filter.whisker_model.large_deflection);
+        let mut full = full;
+        full.filter.whisker_model.large_deflection = true;
+        assert!(full.filter.whisker_model.earth_field_ned_ut.is_some());
         assert!(full.whiskers.iter().all(|w| w.rod_length > 0.0));
         for v in ["paper", "rotor-drag", "thrust-scale", "wash"] {
             let c = variant_config(&full, v).unwrap();
             assert!(!c.filter.whisker_model.large_deflection, "{v}");
+            assert!(c.filter.whisker_model.earth_field_ned_ut.is_none(), "{v}");
             assert!(c.whiskers.iter().all(|w| w.rod_length == 0.0), "{v}");
         }
         let wm = variant_config(&full, "whisker-model").unwrap();
