@@ -30,14 +30,16 @@ fn whisker_model_terms_cut_the_joystick_airflow_error() {
     // No calibration file: the pipeline zeroes the whiskers on the ground before take-off
     // (`daemon.ground_zero_s`, the paper's calibration).
     let offsets: Vec<[f64; 2]> = Vec::new();
-    // The shipped filter (all-on: the Earth's field and the airflow at the fins, the large
-    // deflection off), the same with the large deflection on, without any whisker-model
-    // term, and the paper.
+    // The shipped filter (all-on: the airflow at the fins; the large deflection and the
+    // Earth's field off, see `config/hexarotor.toml`), the same with every whisker-model term
+    // on, without any, and the paper.
     let shipped = variant_config(&loaded.vehicle, "all-on").unwrap();
-    assert!(shipped.filter.whisker_model.earth_field_ned_ut.is_some());
     assert!(shipped.whiskers.iter().all(|w| w.rod_length > 0.0));
     let mut all = shipped.clone();
     all.filter.whisker_model.large_deflection = true;
+    all.filter.whisker_model.earth_field_ned_ut = Some([19.6, -4.9, 47.6]);
+    let mut earth = shipped.clone();
+    earth.filter.whisker_model.earth_field_ned_ut = Some([19.6, -4.9, 47.6]);
     let mut none = shipped.clone();
     none.filter.whisker_model = WhiskerModelConfig::default();
     for w in &mut none.whiskers {
@@ -50,6 +52,7 @@ fn whisker_model_terms_cut_the_joystick_airflow_error() {
         ("shipped", &shipped),
         ("no whisker model", &none),
         ("paper", &paper),
+        ("shipped + Earth's field", &earth),
     ] {
         let run = run_records(cfg, &offsets, &records).unwrap();
         let e = phase_errors(&run, &o);
@@ -61,9 +64,9 @@ fn whisker_model_terms_cut_the_joystick_airflow_error() {
         assert!(e.airflow.n > 200, "{name}: {}", e.airflow.n);
         rmse.push(e.airflow.axes());
     }
-    let (all, shipped, none, paper) = (rmse[0], rmse[1], rmse[2], rmse[3]);
-    // Measured on these 30 s: all terms x/y 0.048/0.048 m/s, shipped 0.090/0.075, without
-    // the terms 0.093/0.094, paper 0.100/0.094.
+    let (all, shipped, none, paper, earth) = (rmse[0], rmse[1], rmse[2], rmse[3], rmse[4]);
+    // Measured on these 30 s: all terms x/y 0.048/0.048 m/s, shipped ≈ without the terms
+    // 0.091/0.093, with the Earth's field 0.089/0.073, paper 0.100/0.094.
     for k in 0..2 {
         assert!(
             all[k] < 0.7 * none[k] && all[k] < 0.7 * paper[k],
@@ -76,7 +79,7 @@ fn whisker_model_terms_cut_the_joystick_airflow_error() {
         );
     }
     // The Earth's field term: the lateral axis (the rods' tilt against the Earth's field).
-    assert!(shipped[1] < none[1] - 0.01, "y: {shipped:?} vs {none:?}");
+    assert!(earth[1] < none[1] - 0.01, "y: {earth:?} vs {none:?}");
     // And the vertical axis no worse than without the terms.
     assert!(all[2] <= none[2] + 0.01, "z: {all:?} vs {none:?}");
 }
@@ -92,7 +95,7 @@ fn earth_field_term_removes_the_earth_field_from_simulated_chip_readings() {
     use whiskerd::model::{earth_field_chip_ut, field_to_angles};
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let cfg = whiskerd::config::Config::load(root.join("config/hexarotor.toml")).unwrap();
-    let earth = cfg.filter.whisker_model.earth_field_ned_ut.unwrap();
+    let earth = WhiskerTruthParams::default().earth_field_ned_ut;
     let quiet = WhiskerTruthParams {
         noise_ut: 0.0,
         corruption_probability: 0.0,

@@ -71,7 +71,8 @@ fn wind_and_pull() -> Scenario {
 
 #[test]
 fn encoder_round_trips_through_the_rotor_model_and_b_to_theta() {
-    let cfg = config("");
+    let mut cfg = config("");
+    cfg.filter.whisker_model.earth_field_ned_ut = Some([19.6, -4.9, 47.6]);
     let enc = Encoder::new(&cfg, &[[0.01, -0.02]; 4]);
     let u = ControlInput {
         f_cmd: 13.0,

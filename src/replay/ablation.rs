@@ -374,6 +374,7 @@ mod tests {
         );
         let mut full = full;
         full.filter.whisker_model.large_deflection = true;
+        full.filter.whisker_model.earth_field_ned_ut = Some([19.6, -4.9, 47.6]);
         assert!(full.filter.whisker_model.earth_field_ned_ut.is_some());
         assert!(full.whiskers.iter().all(|w| w.rod_length > 0.0));
         for v in ["paper", "rotor-drag", "thrust-scale", "wash"] {
