@@ -1042,11 +1042,13 @@ mod wind_gradient_tests {
     use crate::model::relative_airflow_b;
 
     /// A filter converged on 3 s of synthetic hover in `wind_w` (uniform), with
-    /// `filter.wind_gradient = 0`.
+    /// `filter.wind_gradient = 0` and the small-angle whisker model (the one `angles`
+    /// below and the synthetic generator use: this test is about the noise term only).
     fn converged(wind_w: Vector3<f64>) -> WindForceFilter {
         let mut cfg =
             Config::from_toml_str(include_str!("../../config/hexarotor.toml"), "h.toml").unwrap();
         cfg.filter.wind_gradient = 0.0;
+        cfg.filter.whisker_model.large_deflection = false;
         let sc = Scenario {
             wind_w,
             ..Scenario::default()
