@@ -8,9 +8,7 @@
 //! distributed aerodynamic truth (0.32 N and 0.27 N; the 0.2 N is not met yet,
 //! see below).
 
-use hil::recording::{record_to_records, RecordingOptions};
-use hil::scenario::Scenario;
-use hil::sim::Sim;
+use hil::recording::record_scenario;
 use std::path::PathBuf;
 use whiskerd::pipeline::health;
 use whiskerd::replay::ablation::{phase_errors, variant_config, AblationOptions};
@@ -19,14 +17,8 @@ use whiskerd::replay::run_records;
 #[test]
 fn all_options_beat_the_paper_on_a_four_phase_recording() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let loaded = Scenario::load(root.join("hil/scenarios/four_phase.toml")).unwrap();
-    let mut sim = Sim::new(&loaded.scenario, &loaded.vehicle, None).unwrap();
-    let records = record_to_records(
-        &mut sim,
-        RecordingOptions::for_scenario(&loaded.scenario),
-        Some(35.0),
-    )
-    .unwrap();
+    let (loaded, records) =
+        record_scenario(root.join("hil/scenarios/four_phase.toml"), None, Some(35.0)).unwrap();
     let o = AblationOptions::default();
     // No calibration file: the pipeline zeroes the whiskers on the ground before take-off
     // (`daemon.ground_zero_s`, the paper's calibration).
@@ -128,11 +120,9 @@ fn all_options_beat_the_paper_on_a_four_phase_recording() {
 #[test]
 fn wash_term_removes_the_vertical_airflow_error_in_the_joystick_flight() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let loaded = Scenario::load(root.join("hil/scenarios/joystick_test.toml")).unwrap();
-    let mut sim = Sim::new(&loaded.scenario, &loaded.vehicle, None).unwrap();
-    let records = record_to_records(
-        &mut sim,
-        RecordingOptions::for_scenario(&loaded.scenario),
+    let (loaded, records) = record_scenario(
+        root.join("hil/scenarios/joystick_test.toml"),
+        None,
         Some(30.0),
     )
     .unwrap();

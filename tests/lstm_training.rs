@@ -3,9 +3,7 @@
 //! and the trained model selected by the config switch (`[daemon] airflow = "lstm"`) in
 //! the replay — the same pipeline construction as the live daemon — and Table I.
 
-use hil::recording::{record_to_records, RecordingOptions};
-use hil::scenario::Scenario;
-use hil::sim::Sim;
+use hil::recording::record_scenario;
 use std::path::{Path, PathBuf};
 use whiskerd::config::{Config, Spin};
 use whiskerd::dialect::MavMessage;
@@ -21,11 +19,9 @@ fn root() -> PathBuf {
 
 /// `seconds` of the joystick test scenario flown with `seed` (fast-mode recording).
 fn fly(seed: u64, seconds: f64) -> (Config, Vec<Record>) {
-    let loaded = Scenario::load(root().join("hil/scenarios/joystick_test.toml")).unwrap();
-    let mut sim = Sim::new(&loaded.scenario, &loaded.vehicle, Some(seed)).unwrap();
-    let records = record_to_records(
-        &mut sim,
-        RecordingOptions::for_scenario(&loaded.scenario),
+    let (loaded, records) = record_scenario(
+        root().join("hil/scenarios/joystick_test.toml"),
+        Some(seed),
         Some(seconds),
     )
     .unwrap();

@@ -3,23 +3,15 @@
 //! Wind-phase accuracy of the four-phase experiment's first 35 s (hover, blowers on), from
 //! the replay's own truth alignment (WHISKER_SIM_TRUTH).
 
-use hil::recording::{record_to_records, RecordingOptions};
-use hil::scenario::Scenario;
-use hil::sim::Sim;
+use hil::recording::record_scenario;
 use std::path::PathBuf;
 use whiskerd::replay::{rmse, run_records};
 
 #[test]
 fn replay_of_a_fast_mode_recording_tracks_the_truth() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let loaded = Scenario::load(root.join("hil/scenarios/four_phase.toml")).unwrap();
-    let mut sim = Sim::new(&loaded.scenario, &loaded.vehicle, None).unwrap();
-    let records = record_to_records(
-        &mut sim,
-        RecordingOptions::for_scenario(&loaded.scenario),
-        Some(35.0),
-    )
-    .unwrap();
+    let (loaded, records) =
+        record_scenario(root.join("hil/scenarios/four_phase.toml"), None, Some(35.0)).unwrap();
     let run = run_records(&loaded.vehicle, &[], &records).unwrap();
     let reports = run.reports();
     assert!(reports.len() > 340, "{} estimates", reports.len());

@@ -7,9 +7,7 @@
 //! axes against the same filter with the paper's `eq:whisker_measurement` (the large
 //! deflection is off in the shipped configuration, see `config/hexarotor.toml`).
 
-use hil::recording::{record_to_records, RecordingOptions};
-use hil::scenario::Scenario;
-use hil::sim::Sim;
+use hil::recording::record_scenario;
 use std::path::PathBuf;
 use whiskerd::config::WhiskerModelConfig;
 use whiskerd::replay::ablation::{phase_errors, variant_config, AblationOptions};
@@ -18,11 +16,9 @@ use whiskerd::replay::run_records;
 #[test]
 fn whisker_model_terms_cut_the_joystick_airflow_error() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let loaded = Scenario::load(root.join("hil/scenarios/joystick_test.toml")).unwrap();
-    let mut sim = Sim::new(&loaded.scenario, &loaded.vehicle, None).unwrap();
-    let records = record_to_records(
-        &mut sim,
-        RecordingOptions::for_scenario(&loaded.scenario),
+    let (loaded, records) = record_scenario(
+        root.join("hil/scenarios/joystick_test.toml"),
+        None,
         Some(30.0),
     )
     .unwrap();

@@ -265,6 +265,45 @@ pub fn record_to_records(
     recorded
 }
 
+/// Why [`record_scenario`] failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ScenarioRecordingError {
+    /// The scenario file or the vehicle it names.
+    #[error(transparent)]
+    Scenario(#[from] crate::scenario::ScenarioError),
+    /// The simulated world.
+    #[error(transparent)]
+    Sim(#[from] crate::sim::SimError),
+    /// Writing or reading the recording.
+    #[error(transparent)]
+    Record(#[from] RecordError),
+}
+
+/// The scenario file `path` (with `seed` instead of its own, if given) flown in fast mode
+/// for `t_end` seconds (all of it: `None`) and read back ([`record_to_records`]): the
+/// loaded scenario, whose `vehicle` is the config the recording was made for, and the
+/// records.
+pub fn record_scenario(
+    path: impl AsRef<std::path::Path>,
+    seed: Option<u64>,
+    t_end: Option<f64>,
+) -> Result<
+    (
+        crate::scenario::LoadedScenario,
+        Vec<whiskerd::record::Record>,
+    ),
+    ScenarioRecordingError,
+> {
+    let loaded = Scenario::load(path)?;
+    let mut sim = Sim::new(&loaded.scenario, &loaded.vehicle, seed)?;
+    let records = record_to_records(
+        &mut sim,
+        RecordingOptions::for_scenario(&loaded.scenario),
+        t_end,
+    )?;
+    Ok((loaded, records))
+}
+
 /// Flies `sim` until it finishes (or until `t_end` [s]) and records the flight; returns
 /// the recording's summary and the messages written by id.
 pub fn record_flight(
