@@ -235,6 +235,23 @@ impl WhiskerGeometry {
 mod tests {
     use super::*;
 
+    /// The front guard whisker: rod along +x_B, x_S along −z_B, c = 0.016.
+    fn front_guard(wash: f64, large_deflection: bool) -> WhiskerGeometry {
+        WhiskerGeometry {
+            r_s_b: Vector3::new(0.36, 0.0, -0.02),
+            r_air_b: Vector3::new(0.36, 0.0, -0.02),
+            r_bs: Matrix3::from_columns(&[
+                Vector3::new(0.0, 0.0, -1.0),
+                Vector3::new(0.0, 1.0, 0.0),
+                Vector3::new(1.0, 0.0, 0.0),
+            ]),
+            coeff: 0.016,
+            wash,
+            magnet: MagnetPolarity::NorthUp,
+            large_deflection,
+        }
+    }
+
     #[test]
     fn deflection_sign_follows_k() {
         // Airflow along +x_S: the drag pushes the fins towards +x, i.e. a rotation about +y.
@@ -278,19 +295,7 @@ mod tests {
     fn wash_adds_downward_airflow_before_the_sensor_rotation() {
         // A guard whisker: rod along +x_B, x_S along −z_B. In still air at hover (no
         // rotation) the wash κ √(T/n) e3_B is airflow along −x_S: θ_y = −c w².
-        let g = WhiskerGeometry {
-            r_s_b: Vector3::new(0.36, 0.0, -0.02),
-            r_air_b: Vector3::new(0.36, 0.0, -0.02),
-            r_bs: Matrix3::from_columns(&[
-                Vector3::new(0.0, 0.0, -1.0),
-                Vector3::new(0.0, 1.0, 0.0),
-                Vector3::new(1.0, 0.0, 0.0),
-            ]),
-            coeff: 0.016,
-            wash: 0.3,
-            magnet: MagnetPolarity::NorthUp,
-            large_deflection: false,
-        };
+        let g = front_guard(0.3, false);
         let w = 0.3 * 2.25f64.sqrt();
         let th = g.deflection_in_wash(&Vector3::zeros(), &Vector3::zeros(), 2.25);
         assert!(
@@ -382,19 +387,7 @@ mod tests {
         // The front guard whisker (rod along +x_B, x_S along −z_B) flying forward at 4 m/s
         // with 0.3 m/s of downward airflow at the fins: the airflow runs along the rod
         // towards the base and amplifies the (negative) θ_y the downflow causes.
-        let g = WhiskerGeometry {
-            r_s_b: Vector3::new(0.36, 0.0, -0.02),
-            r_air_b: Vector3::new(0.36, 0.0, -0.02),
-            r_bs: Matrix3::from_columns(&[
-                Vector3::new(0.0, 0.0, -1.0),
-                Vector3::new(0.0, 1.0, 0.0),
-                Vector3::new(1.0, 0.0, 0.0),
-            ]),
-            coeff: 0.016,
-            wash: 0.0,
-            magnet: MagnetPolarity::NorthUp,
-            large_deflection: true,
-        };
+        let g = front_guard(0.0, true);
         let v_inf_b = Vector3::new(-4.0, 0.0, 0.3);
         let tilted = g.deflection(&v_inf_b, &Vector3::zeros());
         let paper = WhiskerGeometry {

@@ -90,6 +90,11 @@ impl GroundZero {
         self.segments
     }
 
+    /// Whether the newest motor output commanded the motors off.
+    pub fn motors_off(&self) -> bool {
+        self.motors_off
+    }
+
     /// Valid readings of the best-covered sensor in the running segment (0 outside one).
     pub fn segment_cycles(&self) -> u32 {
         self.n.iter().copied().max().unwrap_or(0)

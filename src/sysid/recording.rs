@@ -251,12 +251,10 @@ pub fn flight_from_records(
     let mut ground = GroundZero::new(cfg, &[]);
     let mut zero: Option<(u32, Vec<[f64; 2]>)> = None;
     let n_whiskers = cfg.whiskers.len().min(crate::estimator::MAX_WHISKERS);
-    let thrust_on = crate::pipeline::ground_zero::MOTORS_OFF_WEIGHT_FRACTION
-        * cfg.vehicle.mass
-        * cfg.vehicle.gravity;
     let zeroing = opt.calibrate_on_ground && ground.enabled();
     let mut earth = EarthCorrection::new(cfg);
-    for input in inputs.iter().take_while(|_| zeroing) {
+    let scanned: &[Input] = if zeroing { &inputs } else { &[] };
+    for input in scanned {
         match &input.kind {
             InputKind::Motors(m) => {
                 let ch: Vec<f64> = m.pwm_us.iter().map(|p| f64::from(*p)).collect();
@@ -265,7 +263,7 @@ pub fn flight_from_records(
                 };
                 let cycles = ground.segment_cycles();
                 ground.on_control(input.t_us, out.input.f_cmd);
-                if ground.segments() > 0 && out.input.f_cmd >= thrust_on {
+                if ground.segments() > 0 && !ground.motors_off() {
                     // The motors spun up: the zero of the segment that just ended.
                     let z = (0..n_whiskers)
                         .map(|i| ground.offset(i).into())
