@@ -4,7 +4,8 @@
 //! `full_50hz_cycle/predict_20ms+odometry+whiskers_4` = one 20 ms prediction, one odometry
 //! update and one update with the 4 whiskers at the same time stamp. Variants with a body
 //! airflow update and with the prediction split into two 10 ms steps (the daemon predicts at
-//! every actuator message) are reported next to it.
+//! every actuator message) are reported next to it, and the cycle and the whisker update with
+//! the large-deflection whisker model on (`…/large_deflection`).
 //!
 //! `cargo bench --bench filter`
 //!
@@ -34,8 +35,14 @@ struct Setup {
 }
 
 fn setup() -> Setup {
-    let cfg =
+    setup_with(|_| {})
+}
+
+/// [`setup`] with the shipped configuration changed by `edit` first.
+fn setup_with(edit: impl FnOnce(&mut Config)) -> Setup {
+    let mut cfg =
         Config::from_toml_str(include_str!("../config/hexarotor.toml"), "hexarotor.toml").unwrap();
+    edit(&mut cfg);
     let sc = Scenario {
         wind_w: Vector3::new(3.0, 1.0, 0.0),
         airflow: true,
@@ -172,6 +179,16 @@ fn benches(c: &mut Criterion) {
     bench(c, "update_whiskers_4", &s, whiskers);
     bench(c, "update_airflow", &s, airflow);
     c.bench_function("estimate", |b| b.iter(|| black_box(&s.f0).estimate()));
+    // The whisker model's options on (`filter.whisker_model`), whatever the shipped
+    // configuration says: the large-deflection equilibrium costs per sigma point and sensor.
+    let ld = setup_with(|cfg| cfg.filter.whisker_model.large_deflection = true);
+    bench(
+        c,
+        "full_50hz_cycle/predict_20ms+odometry+whiskers_4/large_deflection",
+        &ld,
+        cycle,
+    );
+    bench(c, "update_whiskers_4/large_deflection", &ld, whiskers);
 }
 
 macro_rules! icount_ops {

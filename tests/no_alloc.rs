@@ -3,11 +3,12 @@
 //! predictions, every update type (fused and gated), estimates and a reset + re-init
 //! must make none.
 //!
-//! Its own test binary so that no other test's allocations interfere.
+//! Its own test binary so that no other test's allocations interfere; the count is per
+//! thread, so its two tests (the shipped configuration, and every whisker-model option on)
+//! may run in parallel.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
-use std::sync::atomic::{AtomicUsize, Ordering};
 
 use nalgebra::{Vector2, Vector3};
 use whiskerd::config::Config;
@@ -16,14 +17,14 @@ use whiskerd::estimator::{EstimatorError, UpdateOutcome, WhiskerAngles, WindForc
 
 struct Counting;
 
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
 thread_local! {
     static ARMED: Cell<bool> = const { Cell::new(false) };
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
 }
 
 fn note() {
     if ARMED.with(Cell::get) {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        ALLOCATIONS.with(|n| n.set(n.get() + 1));
     }
 }
 
@@ -52,10 +53,24 @@ unsafe impl GlobalAlloc for Counting {
 #[global_allocator]
 static GLOBAL: Counting = Counting;
 
+fn shipped() -> Config {
+    Config::from_toml_str(include_str!("../config/hexarotor.toml"), "hexarotor.toml").unwrap()
+}
+
 #[test]
 fn predict_update_and_estimate_do_not_allocate() {
-    let cfg =
-        Config::from_toml_str(include_str!("../config/hexarotor.toml"), "hexarotor.toml").unwrap();
+    run_without_allocating(&shipped());
+}
+
+#[test]
+fn every_whisker_model_option_on_does_not_allocate() {
+    let mut cfg = shipped();
+    cfg.filter.whisker_model.large_deflection = true;
+    run_without_allocating(&cfg);
+}
+
+/// A 2 s synthetic run through the filter built from `cfg`, counted.
+fn run_without_allocating(cfg: &Config) {
     let sc = Scenario {
         wind_w: Vector3::new(3.0, 0.0, 0.0),
         touch_w: Vector3::new(0.0, 2.0, 0.0),
@@ -63,7 +78,7 @@ fn predict_update_and_estimate_do_not_allocate() {
         ..Scenario::default()
     };
     // Generate the inputs before counting (the generator is not under test).
-    let mut gen = SyntheticRun::new(&cfg, sc, 3);
+    let mut gen = SyntheticRun::new(cfg, sc, 3);
     let mut events: Vec<Event> = Vec::with_capacity(1000);
     while gen.time_us() < 2_000_000 {
         events.extend(gen.events().into_iter().flatten());
@@ -73,14 +88,14 @@ fn predict_update_and_estimate_do_not_allocate() {
     for i in 0..4 {
         glitch.theta[i] = Some(Vector2::new(0.0, 3.0));
     }
-    let mut f = WindForceFilter::new(&cfg).unwrap();
+    let mut f = WindForceFilter::new(cfg).unwrap();
 
     // Check the counter works at all.
     ARMED.with(|a| a.set(true));
     let probe = std::hint::black_box(vec![1u8; 16]);
     ARMED.with(|a| a.set(false));
     drop(probe);
-    assert_eq!(ALLOCATIONS.swap(0, Ordering::Relaxed), 1);
+    assert_eq!(ALLOCATIONS.with(|n| n.replace(0)), 1);
 
     let mut fused = 0;
     let mut gated = 0;
@@ -108,7 +123,7 @@ fn predict_update_and_estimate_do_not_allocate() {
             std::hint::black_box(f.predict_to(0, &whiskerd::estimator::ControlInput::default()));
     }
     ARMED.with(|a| a.set(false));
-    let n = ALLOCATIONS.load(Ordering::Relaxed);
+    let n = ALLOCATIONS.with(Cell::get);
     assert!(fused > 300 && gated > 50, "fused {fused} gated {gated}");
     assert!(reinit && f.counters().resets == 1);
     assert_eq!(n, 0, "{n} heap allocations in the filter's hot path");

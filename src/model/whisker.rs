@@ -51,9 +51,10 @@ pub const MAX_AXIAL_GAIN: f64 = 0.9;
 /// shortens by cos t (−8 % at 0.4 rad). Without axial airflow and at small angles this is
 /// `eq:whisker_measurement`.
 ///
-/// Solved by a Newton iteration on [0, π/2] (f' = 1 + g cos t + |φ| sin t > 0.1 for
-/// `g ≥ −`[`MAX_AXIAL_GAIN`], so the root is unique), a fixed number of steps
-/// (deterministic, no allocation).
+/// Solved on [0, π/2] (f' = 1 + g cos t + |φ| sin t > 0.1 for `g ≥ −`[`MAX_AXIAL_GAIN`],
+/// so the root is unique) by [`tilt_angle`]: the second-order root as the start and two
+/// Halley steps with a polynomial sine and cosine, a fixed amount of work (deterministic,
+/// no allocation, no libm call: this runs for every sigma point and sensor).
 #[inline]
 pub fn whisker_deflection_tilted(v_s: &Vector3<f64>, coeff: f64) -> Vector2<f64> {
     let phi = whisker_deflection(v_s, coeff);
@@ -62,15 +63,65 @@ pub fn whisker_deflection_tilted(v_s: &Vector3<f64>, coeff: f64) -> Vector2<f64>
         return phi;
     }
     let g = (coeff * v_s.norm() * v_s.z).max(-MAX_AXIAL_GAIN);
+    phi * (tilt_angle(p, g) / p)
+}
+
+/// The tilt t ∈ [0, π/2] of the large-deflection balance `t + g sin t = p cos t`
+/// ([`whisker_deflection_tilted`], for `p > 0`, `g ≥ −`[`MAX_AXIAL_GAIN`]).
+///
+/// Start: the positive root of the balance to second order in t,
+/// `(1 + g) t + (p/2) t² = p`, i.e. `t₀ = 2p / ((1 + g) + √((1 + g)² + 2p²))` (≤ √2, so
+/// inside the interval). Then two Halley steps `t ← t − 2 f f' / (2 f'² − f f'')`, cubically
+/// convergent: from t₀'s error of ≤ 0.08 rad (g ≥ −0.7; 0.23 at g = −0.9) they reach
+/// ≤ 2e-13 rad (3e-8 at g = −0.9), far below a whisker's angle noise.
+#[inline]
+pub fn tilt_angle(p: f64, g: f64) -> f64 {
     let half_pi = std::f64::consts::FRAC_PI_2;
-    let mut t = (p / (1.0 + g)).min(half_pi);
-    for _ in 0..5 {
-        let (s, c) = t.sin_cos();
+    let a = 1.0 + g;
+    let mut t = 2.0 * p / (a + (a * a + 2.0 * p * p).sqrt());
+    for _ in 0..2 {
+        let (s, c) = sin_cos_quadrant(t);
         let f = t + g * s - p * c;
         let df = 1.0 + g * c + p * s;
-        t = (t - f / df).clamp(0.0, half_pi);
+        let ddf = p * c - g * s;
+        t = (t - 2.0 * f * df / (2.0 * df * df - f * ddf)).clamp(0.0, half_pi);
     }
-    phi * (t / p)
+    t
+}
+
+/// `(sin t, cos t)` for t ∈ [0, π/2] by their Taylor series to t¹⁷ and t¹⁶ (truncation
+/// error ≤ (π/2)¹⁸/18! = 5e-13), in nested (Horner) form on u = t²:
+/// `sin t = t (1 − u/(2·3) (1 − u/(4·5) (…)))`, `cos t = 1 − u/(1·2) (1 − u/(3·4) (…))`.
+#[inline]
+fn sin_cos_quadrant(t: f64) -> (f64, f64) {
+    /// 1 / ((2k)(2k + 1)) and 1 / ((2k − 1)(2k)) for k = 8 … 1, innermost first.
+    const SIN: [f64; 8] = [
+        1.0 / 272.0,
+        1.0 / 210.0,
+        1.0 / 156.0,
+        1.0 / 110.0,
+        1.0 / 72.0,
+        1.0 / 42.0,
+        1.0 / 20.0,
+        1.0 / 6.0,
+    ];
+    const COS: [f64; 8] = [
+        1.0 / 240.0,
+        1.0 / 182.0,
+        1.0 / 132.0,
+        1.0 / 90.0,
+        1.0 / 56.0,
+        1.0 / 30.0,
+        1.0 / 12.0,
+        1.0 / 2.0,
+    ];
+    let u = t * t;
+    let (mut s, mut c) = (1.0, 1.0);
+    for k in 0..8 {
+        s = 1.0 - u * SIN[k] * s;
+        c = 1.0 - u * COS[k] * c;
+    }
+    (t * s, c)
 }
 
 /// The lumped coefficient from one observed deflection and the airflow that caused it, the
@@ -346,6 +397,38 @@ mod tests {
             whisker_deflection_tilted(&Vector3::new(0.0, 0.0, -6.0), c),
             Vector2::zeros()
         );
+    }
+
+    #[test]
+    fn polynomial_sine_and_cosine_on_the_quadrant() {
+        for i in 0..=1000 {
+            let t = std::f64::consts::FRAC_PI_2 * f64::from(i) / 1000.0;
+            let (s, c) = sin_cos_quadrant(t);
+            assert!((s - t.sin()).abs() < 1e-12, "sin {t}: {s}");
+            assert!((c - t.cos()).abs() < 1e-12, "cos {t}: {c}");
+        }
+    }
+
+    #[test]
+    fn tilt_angle_solves_the_balance_over_the_operating_range() {
+        // p up to 1 rad of small-angle deflection, g over [−0.9, 1]: residual of
+        // t + g sin t = p cos t against libm, and the root against 60 plain Newton steps.
+        for i in 1..=100 {
+            let p = f64::from(i) / 100.0;
+            for j in 0..=95 {
+                let g = -0.9 + f64::from(j) / 50.0;
+                let t = tilt_angle(p, g);
+                let mut r = p / (1.0 + g);
+                for _ in 0..60 {
+                    let (s, c) = r.sin_cos();
+                    r = (r - (r + g * s - p * c) / (1.0 + g * c + p * s))
+                        .clamp(0.0, std::f64::consts::FRAC_PI_2);
+                }
+                let res = (t + g * t.sin() - p * t.cos()).abs();
+                let tol = if g >= -0.7 { 1e-12 } else { 1e-7 };
+                assert!(res < tol && (t - r).abs() < tol, "p {p} g {g}: {t} vs {r}");
+            }
+        }
     }
 
     #[test]
