@@ -814,7 +814,7 @@ mod tests {
             "filter.r_theta_rel"
         );
         assert_eq!(
-            invalid_key(with("wash_coeff = 0.241", "wash_coeff = nan")),
+            invalid_key(with("wash_coeff = 0.212993", "wash_coeff = nan")),
             "whiskers[1].wash_coeff"
         );
         match with("min_height = 0.3", "min_height = 0.3\nmin_heigth = 1.0") {

@@ -55,9 +55,10 @@ fn all_options_beat_the_paper_on_a_four_phase_recording() {
             separable
         );
         eprintln!(
-            "{v}: wind-phase wind err {:?} drag err {:?}",
+            "{v}: wind-phase wind err {:?} drag err {:?}; airflow RMSE {:?}",
             e.wind[1].axes(),
-            e.drag[1].axes()
+            e.drag[1].axes(),
+            e.airflow.axes()
         );
         assert!(e.touch[0].n > 120 && e.touch[1].n > 80, "{v}: {e:?}");
         results.push((e, separable));
@@ -68,12 +69,22 @@ fn all_options_beat_the_paper_on_a_four_phase_recording() {
     let (tz_paper, tz_all) = (paper.touch[0].axes()[2], all.touch[0].axes()[2]);
     assert!(tz_paper > 1.0, "paper hover touch z {tz_paper}");
     assert!(tz_all < 0.1, "all-on hover touch z {tz_all}");
-    // Hover, vertical wind: near zero airflow the quadratic whiskers are blind, both
-    // filters sit at their noise floor (measured 0.18 vs 0.17 m/s); all-on no worse.
+    // Hover, vertical wind: the guard whiskers see only the wash (~0.3 m/s, θ ≈ 1.3 mrad
+    // against 10 mrad of noise), which the paper's filter reads as vertical wind. With κ_i
+    // identified on the joint fit over circles (33–40 % high, see `sysid::whiskers`) the
+    // all-on filter was no better than the paper's (0.17 vs 0.18 m/s); with κ_i from the
+    // hover samples (the shipped config) it is: measured 0.131 vs 0.177 m/s. Over the whole
+    // recording the vertical airflow is no worse than the paper's (0.185 vs 0.186 m/s; the
+    // full 84 s four-phase flight: 0.177 vs 0.208).
     let (wz_paper, wz_all) = (paper.wind[0].axes()[2], all.wind[0].axes()[2]);
     assert!(
-        wz_all <= wz_paper + 0.01,
+        wz_all < wz_paper - 0.03,
         "vertical wind {wz_all} vs paper {wz_paper}"
+    );
+    let (az_paper, az_all) = (paper.airflow.axes()[2], all.airflow.axes()[2]);
+    assert!(
+        az_all <= az_paper + 0.01,
+        "vertical airflow {az_all} vs paper {az_paper}"
     );
     // Blowers: whiskers fused; the rotor drag and the thrust scale remove most of the drag
     // deficit and the spurious touch. The rest came from the blowers' jet profile: the three

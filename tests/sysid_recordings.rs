@@ -156,11 +156,30 @@ fn sysid_commands_recover_the_simulated_truth_from_a_recording() {
             s.id,
             s.exponent
         );
+        // The truth's wash is k_w Σ_j w_j √(T_j / (2ρA)) along z_B: with every rotor at
+        // 1 N it is the filter's κ_i (κ_i √T for equal thrusts T).
         let kappa_true = arr.prop_wash_b(k, &vec![1.0; cfg.rotors.len()]).z;
         eprintln!(
-            "sensor {}: wash κ {:.4} ± {:.4} (observable: {}), truth at full thrust {kappa_true:.4}",
-            s.id, s.wash, s.wash_ci95, s.wash_observable
+            "sensor {}: wash κ {:.4} ± {:.4} from {} hover samples (observable: {}; joint fit {:.4}), truth {kappa_true:.4}",
+            s.id, s.wash, s.wash_ci95, s.n_hover, s.wash_observable, s.wash_joint
         );
+        // The guard whiskers (rods across the rotor axis): κ_i from the 8 s hover within
+        // 5 % of the truth's (measured 2026-12-13: within 3 %; the joint fit over the
+        // circles read 33–40 % high on drag_id_circles, see `sysid::whiskers`).
+        if k > 0 {
+            assert!(
+                s.wash_observable && s.n_hover >= whiskerd::sysid::whiskers::MIN_HOVER_SAMPLES,
+                "sensor {}: hover κ not fitted ({} samples)",
+                s.id,
+                s.n_hover
+            );
+            assert!(
+                rel(s.wash, kappa_true) < 0.05,
+                "sensor {}: κ {} vs truth {kappa_true}",
+                s.id,
+                s.wash
+            );
+        }
     }
     // The written config holds what the filter's model needs: (c_i, κ_i) where the wash is
     // observable, the configured model's c_i (large deflection) and κ_i = 0 elsewhere.

@@ -20,6 +20,20 @@
 //!
 //! A sensor whose rod points along the rotor axis (the top whisker) sees the wash along its
 //! rod: no deflection, κ unobservable — reported as such.
+//!
+//! **κ_i from the hover segments** (issue 7: "identified … from hover segments"). The
+//! joint fit takes κ_i mostly from the manoeuvres, where the vertical deflection is
+//! `≈ c |v| (κ √T + v_z)`, linear in κ and large. There everything the model lacks that
+//! grows with the thrust correlates with √T and lands in κ: the rods' mass loading by the
+//! specific force (`T/m` along z_B, which sags the horizontal guard rods as the wash pushes
+//! their fins down), the rod dynamics in the turns. On the simulated airframe that puts κ
+//! 12–16 % above the truth's. In a steady hover the specific force is the ground's g
+//! (zeroed away with the offsets) and the only airflow is the wash,
+//! `θ = c_i |v_w| [−v_w.y, v_w.x]` with `v_w = κ_i √T e3_B` in S, so there
+//! `θ ∝ c_i κ_i² T`: with c_i from the joint fit, the hover samples give κ_i alone. When
+//! the flights have at least [`MIN_HOVER_SAMPLES`] hover samples (speed below
+//! [`HOVER_SPEED`], rate below [`HOVER_RATE`]) and κ_i is observable there, that is the
+//! identified κ_i (`wash`); the joint fit's is kept as `wash_joint`.
 
 use super::{Flight, SysidError};
 use crate::config::Config;
@@ -70,10 +84,15 @@ pub struct SensorFit {
     pub coeff: f64,
     /// 95 % half-width of c_i.
     pub coeff_ci95: f64,
-    /// Identified wash coefficient κ_i [(m/s)/√N] (0 when not fitted).
+    /// Identified wash coefficient κ_i [(m/s)/√N] (0 when not fitted): from the hover
+    /// samples when [`Self::n_hover`] > 0, else the joint fit's.
     pub wash: f64,
     /// 95 % half-width of κ_i (infinite when unobservable).
     pub wash_ci95: f64,
+    /// κ_i of the joint (c_i, κ_i) fit over all samples [(m/s)/√N].
+    pub wash_joint: f64,
+    /// Hover samples κ_i was refined on (0: not refined, κ_i is the joint fit's).
+    pub n_hover: usize,
     /// Whether κ_i is observable from these data.
     pub wash_observable: bool,
     /// RMS residual of θ [rad] (both axes).
@@ -118,6 +137,13 @@ impl fmt::Display for WhiskerResult {
                 1e3 * s.rms_residual_paper,
                 s.exponent
             )?;
+            if s.n_hover > 0 {
+                writeln!(
+                    f,
+                    "     κ_wash from {} hover samples, c_i fixed (joint fit over all samples: {:.4})",
+                    s.n_hover, s.wash_joint
+                )?;
+            }
             if (s.exponent - 2.0).abs() > 0.3 {
                 writeln!(f, "  WARNING: sensor {}: deflection does not follow the quadratic law (n = {:.2})", s.id, s.exponent)?;
             }
@@ -130,6 +156,77 @@ struct Obs {
     theta: Vector2<f64>,
     v_b: Vector3<f64>,
     wash_unit: f64,
+    /// A steady-hover sample (speed < [`HOVER_SPEED`], rate < [`HOVER_RATE`]).
+    hover: bool,
+}
+
+/// Largest speed of a hover sample for the κ refinement \[m/s\].
+pub const HOVER_SPEED: f64 = 0.3;
+/// Largest angular rate of a hover sample \[rad/s\].
+pub const HOVER_RATE: f64 = 0.2;
+/// Fewest hover samples (after decimation) for the hover κ refinement.
+pub const MIN_HOVER_SAMPLES: usize = 100;
+/// Hover samples whose residual exceeds this multiple of the median residual are left out
+/// of the hover κ refinement's second pass (a 2-D Gaussian residual exceeds 5 × its median,
+/// ≈ 6 σ, with probability ~1e-8).
+pub const HOVER_OUTLIER_FACTOR: f64 = 5.0;
+
+/// κ of the configured model from the hover samples alone with c fixed (1-D Gauss–Newton
+/// from `kappa0`, then once more without the samples whose residual exceeds
+/// [`HOVER_OUTLIER_FACTOR`] × the median residual: the chips' rare corrupted readings would
+/// otherwise dominate a signal of ~1 mrad); returns `(κ, Σ (∂θ/∂κ)², residual sum of
+/// squares, samples used)`, or `None` with fewer than [`MIN_HOVER_SAMPLES`] hover samples.
+fn hover_kappa(
+    g: &WhiskerGeometry,
+    obs: &[Obs],
+    c: f64,
+    kappa0: f64,
+) -> Option<(f64, f64, f64, usize)> {
+    let mut used: Vec<&Obs> = obs.iter().filter(|o| o.hover).collect();
+    if used.len() < MIN_HOVER_SAMPLES {
+        return None;
+    }
+    // Start on the positive branch (θ depends on κ through κ|κ| in hover).
+    let mut kappa = kappa0.abs().max(0.05);
+    let h = 1e-4;
+    let mut info = 0.0;
+    for pass in 0..2 {
+        if pass == 1 {
+            let mut r: Vec<f64> = used
+                .iter()
+                .map(|o| (o.theta - predict(g, o, c, kappa)).norm())
+                .collect();
+            r.sort_by(f64::total_cmp);
+            let limit = HOVER_OUTLIER_FACTOR * r[r.len() / 2];
+            used.retain(|o| (o.theta - predict(g, o, c, kappa)).norm() <= limit);
+            if used.len() < MIN_HOVER_SAMPLES {
+                return None;
+            }
+        }
+        for _ in 0..30 {
+            let (mut jtj, mut jtr) = (0.0, 0.0);
+            for o in &used {
+                let r = o.theta - predict(g, o, c, kappa);
+                let d = (predict(g, o, c, kappa + h) - predict(g, o, c, kappa - h)) / (2.0 * h);
+                jtj += d.norm_squared();
+                jtr += d.dot(&r);
+            }
+            info = jtj;
+            if jtj <= 1e-18 {
+                return Some((kappa, 0.0, f64::NAN, used.len()));
+            }
+            let step = (jtr / jtj).clamp(-0.5 * kappa, 0.5 * kappa);
+            kappa += step;
+            if step.abs() < 1e-7 {
+                break;
+            }
+        }
+    }
+    let sse = used
+        .iter()
+        .map(|o| (o.theta - predict(g, o, c, kappa)).norm_squared())
+        .sum();
+    Some((kappa, info, sse, used.len()))
 }
 
 /// The airflow at the sensor in S for the observation with the wash coefficient κ.
@@ -241,6 +338,7 @@ pub fn identify(
                     theta: *th,
                     v_b: v_inf_b,
                     wash_unit: prop_wash_b(1.0, &thrust).z,
+                    hover: s.v_w.norm() < HOVER_SPEED && s.omega_b.norm() < HOVER_RATE,
                 });
             }
         }
@@ -293,8 +391,19 @@ pub fn identify(
                 f64::INFINITY,
             ),
         };
-        let wash_observable =
+        let mut wash_observable =
             opt.fit_wash && wash_ci95.is_finite() && wash_ci95 < 0.5 * kappa.abs().max(0.05);
+        let (wash_joint, mut wash_ci95, mut n_hover) = (kappa, wash_ci95, 0);
+        let mut kappa = kappa;
+        if wash_observable {
+            if let Some((kh, info, sse, nh)) = hover_kappa(&geo, &obs, c, kappa) {
+                let ci = 1.96 * (sse / (2 * nh - 1) as f64 / info).sqrt();
+                if info > 0.0 && ci.is_finite() && ci < 0.2 * kh {
+                    (kappa, wash_ci95, n_hover) = (kh, ci, nh);
+                }
+            }
+            wash_observable = true;
+        }
         // Quadratic law: |θ| |v_s| / |v_s,xy| = c |v_s|^n.
         let (mut sx, mut sy, mut sxx, mut sxy, mut m) = (0.0, 0.0, 0.0, 0.0, 0.0);
         for o in &obs {
@@ -326,6 +435,8 @@ pub fn identify(
             coeff_ci95,
             wash: kappa,
             wash_ci95,
+            wash_joint,
+            n_hover,
             wash_observable,
             rms_residual: (s_final / (2 * n) as f64).sqrt(),
             rms_residual_paper: rms_paper,
@@ -333,4 +444,132 @@ pub fn identify(
         });
     }
     Ok(WhiskerResult { sensors })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sysid::{Sample, MAX_ROTORS};
+    use nalgebra::UnitQuaternion;
+
+    /// A synthetic no-wind flight of the shipped airframe: a 15 s hover at the hover
+    /// thrust, then level circles (3.5 m radius) at 1–4 m/s whose thrust grows as
+    /// `m g √(1 + (v²/(r g))²)`. θ is the configured model with (c, κ) = the config's,
+    /// plus, on the guard whiskers, a deflection that grows with the specific force as the
+    /// rods' mass loading does: `Δθ = −λ (T / T_hover − 1)` on the axis the wash pushes.
+    fn flight(cfg: &Config, lambda: f64) -> Flight {
+        let rotors = RotorModel::from_config(cfg).unwrap();
+        let n = rotors.len();
+        let weight = cfg.vehicle.mass * cfg.vehicle.gravity;
+        let geo: Vec<WhiskerGeometry> = cfg
+            .whiskers
+            .iter()
+            .map(|w| WhiskerGeometry::from_configs(w, &cfg.filter.whisker_model).unwrap())
+            .collect();
+        let mut samples = Vec::new();
+        for k in 0..1500 {
+            let t = 0.05 * k as f64;
+            let (v_w, total) = if k < 300 {
+                (Vector3::zeros(), weight)
+            } else {
+                let v = 1.0 + 3.0 * ((k - 300) % 300) as f64 / 300.0;
+                let psi = 0.07 * k as f64;
+                let a = v * v / 3.5;
+                (
+                    Vector3::new(v * psi.cos(), v * psi.sin(), 0.0),
+                    weight * (1.0 + (a / cfg.vehicle.gravity).powi(2)).sqrt(),
+                )
+            };
+            let u = rotors.throttle_for_thrust(0, total / n as f64);
+            let mut throttle = [0.0; MAX_ROTORS];
+            throttle[..n].fill(u);
+            let per_rotor = rotors.thrust(0, u);
+            let theta = cfg
+                .whiskers
+                .iter()
+                .zip(&geo)
+                .enumerate()
+                .map(|(i, (w, g))| {
+                    let v_b = -v_w + Vector3::new(0.0, 0.0, w.wash_coeff * per_rotor.sqrt());
+                    let mut th = g.deflection_s(&g.r_bs.tr_mul(&v_b));
+                    if i > 0 {
+                        th.y -= lambda * (per_rotor * n as f64 / weight - 1.0);
+                    }
+                    th
+                })
+                .collect();
+            samples.push(Sample {
+                t,
+                p_w: Vector3::zeros(),
+                v_w,
+                a_w: Vector3::zeros(),
+                q_wb: UnitQuaternion::identity(),
+                omega_b: Vector3::zeros(),
+                throttle,
+                n_rotors: n,
+                theta,
+            });
+        }
+        Flight::new("synthetic", samples).unwrap()
+    }
+
+    fn shipped() -> Config {
+        Config::from_toml_str(include_str!("../../config/hexarotor.toml"), "h.toml").unwrap()
+    }
+
+    #[test]
+    fn hover_samples_give_kappa_where_the_joint_fit_absorbs_thrust_correlated_errors() {
+        let cfg = shipped();
+        // Exact model: the joint fit and the hover refinement both recover (c, κ).
+        let r = identify(&[flight(&cfg, 0.0)], &cfg, &WhiskerOptions::default()).unwrap();
+        for (s, w) in r.sensors.iter().zip(&cfg.whiskers).skip(1) {
+            assert_eq!(s.n_hover, 300, "sensor {}", s.id);
+            assert!((s.coeff - w.coeff).abs() < 1e-6 * w.coeff, "{s:?}");
+            assert!((s.wash - w.wash_coeff).abs() < 1e-4 * w.wash_coeff, "{s:?}");
+            assert!(
+                (s.wash_joint - w.wash_coeff).abs() < 1e-4 * w.wash_coeff,
+                "{s:?}"
+            );
+        }
+        // 5 mrad at 1.10 × the hover thrust (the 4 m/s circles): the joint fit books it as
+        // wash (κ high), the hover (where it is zero) does not.
+        let r = identify(&[flight(&cfg, 0.05)], &cfg, &WhiskerOptions::default()).unwrap();
+        for (s, w) in r.sensors.iter().zip(&cfg.whiskers).skip(1) {
+            assert!(s.wash_observable && s.n_hover == 300, "{s:?}");
+            eprintln!(
+                "sensor {}: joint κ {:.4}, hover κ {:.4}, true {:.4}",
+                s.id, s.wash_joint, s.wash, w.wash_coeff
+            );
+            assert!(
+                s.wash_joint > 1.1 * w.wash_coeff,
+                "sensor {}: joint κ {} vs {}",
+                s.id,
+                s.wash_joint,
+                w.wash_coeff
+            );
+            assert!(
+                (s.wash - w.wash_coeff).abs() < 0.005 * w.wash_coeff,
+                "sensor {}: hover κ {} vs {}",
+                s.id,
+                s.wash,
+                w.wash_coeff
+            );
+        }
+        // The top whisker (rod along the rotor axis): the hover has no information on κ,
+        // so it keeps the joint fit's result.
+        assert_eq!(r.sensors[0].n_hover, 0);
+        assert_eq!(r.sensors[0].wash, r.sensors[0].wash_joint);
+    }
+
+    #[test]
+    fn too_short_a_hover_keeps_the_joint_fit() {
+        let cfg = shipped();
+        let mut f = flight(&cfg, 0.05);
+        f.samples.drain(..300 - MIN_HOVER_SAMPLES / 2);
+        let r = identify(&[f], &cfg, &WhiskerOptions::default()).unwrap();
+        assert!(r
+            .sensors
+            .iter()
+            .all(|s| s.n_hover == 0 && s.wash == s.wash_joint));
+    }
 }
