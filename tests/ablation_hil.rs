@@ -74,8 +74,9 @@ fn all_options_beat_the_paper_on_a_four_phase_recording() {
     // identified on the joint fit over circles (33–40 % high, see `sysid::whiskers`) the
     // all-on filter was no better than the paper's (0.17 vs 0.18 m/s); with κ_i from the
     // hover samples (the shipped config) it is: measured 0.131 vs 0.177 m/s. Over the whole
-    // recording the vertical airflow is no worse than the paper's (0.185 vs 0.186 m/s; the
-    // full 84 s four-phase flight: 0.177 vs 0.208).
+    // recording the vertical airflow is no worse than the paper's (0.184 vs 0.187 m/s; the
+    // full 84 s four-phase flight: 0.181 vs 0.209, where it was 0.223 with the joint fit's
+    // κ_i).
     let (wz_paper, wz_all) = (paper.wind[0].axes()[2], all.wind[0].axes()[2]);
     assert!(
         wz_all < wz_paper - 0.03,

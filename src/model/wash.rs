@@ -13,6 +13,15 @@
 //! sensor before `eq:rel_airflow_whisker_in_whisker_frame` rotates it into S:
 //! `v_inf_s = R_B^Sᵀ (v_inf_b − ω_b × r_s_b + v_wash_b)`.
 //! `κ_i` is identified by `whiskerd sysid whiskers` (hover segments).
+//!
+//! The filter evaluates it at the mean thrust per rotor (the held `f_cmd` times the thrust
+//! scale, over n): equal thrusts. Issue 7 asks for the *nearby* rotors' thrust; measured on
+//! the simulated airframe (2026-12-13, hil's truth weighting each rotor's slipstream by where
+//! the fins are), replacing the per-rotor thrusts by their mean √T changes the wash at a guard
+//! whisker by 0.001 m/s RMS in the four-phase experiment (the rotors' √T within 3 % of each
+//! other in steady wind and pull) and 0.007 m/s RMS in the joystick flight, against
+//! 0.04–0.05 m/s from a 15 % error of κ_i and 0.1–0.2 m/s of vertical-wind error: not worth
+//! carrying per-rotor thrusts through `ControlInput` on this airframe.
 
 use nalgebra::Vector3;
 

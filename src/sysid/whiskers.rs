@@ -24,16 +24,20 @@
 //! **κ_i from the hover segments** (issue 7: "identified … from hover segments"). The
 //! joint fit takes κ_i mostly from the manoeuvres, where the vertical deflection is
 //! `≈ c |v| (κ √T + v_z)`, linear in κ and large. There everything the model lacks that
-//! grows with the thrust correlates with √T and lands in κ: the rods' mass loading by the
-//! specific force (`T/m` along z_B, which sags the horizontal guard rods as the wash pushes
-//! their fins down), the rod dynamics in the turns. On the simulated airframe that puts κ
-//! 12–16 % above the truth's. In a steady hover the specific force is the ground's g
-//! (zeroed away with the offsets) and the only airflow is the wash,
-//! `θ = c_i |v_w| [−v_w.y, v_w.x]` with `v_w = κ_i √T e3_B` in S, so there
-//! `θ ∝ c_i κ_i² T`: with c_i from the joint fit, the hover samples give κ_i alone. When
-//! the flights have at least [`MIN_HOVER_SAMPLES`] hover samples (speed below
-//! [`HOVER_SPEED`], rate below [`HOVER_RATE`]) and κ_i is observable there, that is the
-//! identified κ_i (`wash`); the joint fit's is kept as `wash_joint`.
+//! grows with the speed (and so with the thrust, which a turn or a climb raises) lands in
+//! κ. Measured on the simulated drag-identification circles (guard whiskers, truth κ 0.21):
+//! the joint fit gives 0.28–0.29 with the small-angle model; 0.26–0.28 when the simulated
+//! rods are massless (their mass loading by the specific force is ~7 % of κ); 0.22–0.24
+//! with `filter.whisker_model.large_deflection` (the small-angle model's error on the
+//! deflected rod, with airflow along the rod, is the bulk); 0.21–0.22 with both. In a steady
+//! hover the specific force is the ground's g (zeroed away with the offsets), the
+//! deflections are small and the only airflow is the wash, `v_s = R_B^Sᵀ κ_i √T e3_B`, so
+//! there `θ ∝ c_i κ_i² T`: with c_i from the joint fit, the hover samples give κ_i alone
+//! (0.200–0.213 in all four cases). When the flights have at least [`MIN_HOVER_SAMPLES`]
+//! hover samples (speed below [`HOVER_SPEED`], rate below [`HOVER_RATE`]) and κ_i is
+//! observable there, that is the identified κ_i (`wash`); the joint fit's is kept as
+//! `wash_joint`. A rod along the rotor axis (the top whisker) sees no hover deflection from
+//! the wash: its κ_i stays the joint fit's.
 
 use super::{Flight, SysidError};
 use crate::config::Config;
