@@ -172,4 +172,58 @@ fn wash_term_removes_the_vertical_airflow_error_in_the_joystick_flight() {
             "wash axis {k}: {wash:?} vs {paper:?}"
         );
     }
+
+    // The filter's wash is κ_i √(T/n), the mean thrust per rotor (`model::prop_wash_b`); the
+    // issue asks for the nearby rotors' thrust. The simulator's wash weights each rotor by
+    // where the fins are (a guard sees its two nearest rotors): with the flight's commanded
+    // per-rotor thrusts (SERVO_OUTPUT_RAW through the config's curve and the truth's thrust
+    // scale, without the motors' lag) the truth's wash at the guard whiskers differs from the
+    // same wash at equal thrusts (same mean √T) by a few mm/s RMS: measured 0.0063 m/s over
+    // these 30 s (0.007 with the true, lagged thrusts over the whole flight) against a mean
+    // wash of 0.32 m/s and a vertical airflow error of 0.07 m/s. Should the airframe's thrusts differ more (heavier
+    // manoeuvres, an off-centre payload), this fails and the filter needs per-rotor thrusts.
+    let cfg = &loaded.vehicle;
+    let rotors = whiskerd::model::RotorModel::from_config(cfg).unwrap();
+    let truth = hil::whisker::WhiskerArray::new(cfg, &loaded.scenario.whiskers, 0).unwrap();
+    let n = rotors.len();
+    let scale = loaded.scenario.truth.thrust_scale;
+    let hover_per_rotor = cfg.vehicle.mass * cfg.vehicle.gravity / n as f64;
+    let (mut sq, mut sum, mut m) = (0.0, 0.0, 0usize);
+    for r in &records {
+        let whiskerd::dialect::MavMessage::SERVO_OUTPUT_RAW(s) = &r.message else {
+            continue;
+        };
+        let raw = [
+            s.servo1_raw,
+            s.servo2_raw,
+            s.servo3_raw,
+            s.servo4_raw,
+            s.servo5_raw,
+            s.servo6_raw,
+            s.servo7_raw,
+            s.servo8_raw,
+        ];
+        let mut t = [0.0; whiskerd::model::MAX_ROTORS];
+        for (i, ti) in t.iter_mut().enumerate().take(n) {
+            let pwm = f64::from(raw[usize::from(rotors.output_channel(i)) - 1]);
+            let (u, _) = rotors.throttle_from_pwm(i, pwm).unwrap();
+            *ti = scale * rotors.thrust(i, u);
+        }
+        let t = &t[..n];
+        if t.iter().sum::<f64>() < 0.5 * hover_per_rotor * n as f64 {
+            continue; // on the ground or spinning up
+        }
+        let root_mean = t.iter().map(|x| x.sqrt()).sum::<f64>() / n as f64;
+        let equal = vec![root_mean * root_mean; n];
+        for k in 1..truth.len() {
+            let w = truth.prop_wash_b(k, t).z;
+            sq += (w - truth.prop_wash_b(k, &equal).z).powi(2);
+            sum += w;
+            m += 1;
+        }
+    }
+    let (rms, mean) = ((sq / m as f64).sqrt(), sum / m as f64);
+    eprintln!("per-rotor wash distribution: {rms:.4} m/s RMS over {m}, mean wash {mean:.3} m/s");
+    assert!(m > 1000 && mean > 0.2, "{m} samples, mean wash {mean}");
+    assert!(rms < 0.02, "per-rotor wash distribution {rms} m/s RMS");
 }
