@@ -239,6 +239,14 @@ pub struct WhiskerConfig {
     /// A ruler measurement. 0 (the default) evaluates it at the pivot, as the paper does.
     #[serde(default)]
     pub rod_length: f64,
+    /// Mass coefficient λ_i = m₁/k of the rod \[rad/(m/s²)\] (issue 7, beyond the paper,
+    /// [`crate::model::mass_loading`]): the rod's first mass moment about the pivot over the
+    /// spring stiffness, so that the specific force f at the pivot deflects it by
+    /// `λ_i (f_s.y, −f_s.x)`; the pipeline takes that off each reading with the IMU's specific
+    /// force ([`crate::pipeline::MassCorrection`]). Identified by `whiskerd sysid whiskers`.
+    /// 0 (the default) is the paper's massless rod.
+    #[serde(default)]
+    pub mass_coeff: f64,
     /// Magnet polarity.
     pub magnet: MagnetPolarity,
     /// Where the chip is on the I2C bus.
@@ -513,6 +521,10 @@ impl Config {
             v.positive(&k("coeff"), w.coeff)?;
             v.finite(&k("wash_coeff"), w.wash_coeff)?;
             v.non_negative(&k("rod_length"), w.rod_length)?;
+            v.finite(&k("mass_coeff"), w.mass_coeff)?;
+            if w.mass_coeff.abs() > 0.1 {
+                return v.fail(&k("mass_coeff"), "must be within ±0.1 rad/(m/s²)");
+            }
             if w.rod_length > 1.0 {
                 return v.fail(&k("rod_length"), "must be at most 1 m");
             }

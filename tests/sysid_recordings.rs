@@ -229,3 +229,98 @@ fn sysid_reports_unusable_input_clearly() {
     assert!(e.to_string().contains("usable samples"), "{e}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `sysid whiskers` identifies the rods' mass loading λ_i (`whiskers[i].mass_coeff`, issue 7)
+/// from a recording of manoeuvring flight without wind: 60 s of the simulated LSTM training
+/// joystick flight (`hil/scenarios/lstm_train_joystick.toml`, up to 5 m/s, accelerations up
+/// to 5 m/s²). The truth is the simulator's rod, λ = m₁/k times the magnet's read-out gain,
+/// computed from its parameters. The shipped config has λ_i = 0 here (the paper's massless
+/// rod), so nothing passes by staying at the config.
+///
+/// The loading is a few mrad against tens of mrad of drag-model error at speed (the rods'
+/// large deflection, the fins' anisotropy, the wash's shape), which correlates with the
+/// specific force: the fit is biased low (measured here: pooled over the guard rods
+/// 0.58e-3 ± 0.21e-3 against the truth's 0.90e-3, 36 % low; the rear guards 0.64e-3 and
+/// 0.58e-3; on the whole 190 s flight 0.51e-3). Tolerances: the pooled λ (the rods are one
+/// build) within 45 % of the truth and observable (95 % half-width below half of it); every
+/// configured λ positive (the top rod, along the thrust axis, gets the pooled one), and the
+/// written config holds `WhiskerResult::mass_coeff` for each sensor.
+#[test]
+fn sysid_whiskers_identifies_the_rods_mass_loading() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let cfg_path = root.join("config/hexarotor.toml");
+    let mut cfg = Config::load(&cfg_path).unwrap();
+    for w in &mut cfg.whiskers {
+        w.mass_coeff = 0.0;
+    }
+    let loaded =
+        hil::scenario::Scenario::load(root.join("hil/scenarios/lstm_train_joystick.toml")).unwrap();
+    let mut sim = Sim::new(&loaded.scenario, &cfg, None).unwrap();
+    let dir = std::env::temp_dir().join(format!("whiskerd-sysid-mass-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let tlog = dir.join("joystick.tlog");
+    let w = TlogWriter::create(
+        &tlog,
+        WriterOptions {
+            overwrite: true,
+            ..WriterOptions::default()
+        },
+    )
+    .unwrap();
+    record_flight(
+        &mut sim,
+        w,
+        RecordingOptions::for_scenario(&loaded.scenario),
+        Some(60.0),
+    )
+    .unwrap();
+    let written = dir.join("identified.toml");
+    let cfg_file = dir.join("config.toml");
+    let text = std::fs::read_to_string(&cfg_path)
+        .unwrap()
+        .lines()
+        .filter(|l| !l.starts_with("mass_coeff"))
+        .collect::<Vec<_>>()
+        .join("\n");
+    std::fs::write(&cfg_file, text).unwrap();
+    let (out, text) = run(
+        SysidKind::Whiskers,
+        &cfg,
+        &cfg_file,
+        &[],
+        std::slice::from_ref(&tlog),
+        &SysidOptions {
+            write_config: Some(written.clone()),
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    eprintln!("{text}");
+    let SysidOutcome::Whiskers(w, _) = out else {
+        panic!("wrong outcome")
+    };
+    let arr = sim.whisker_array().unwrap();
+    let truth: Vec<f64> = arr
+        .sensors()
+        .iter()
+        .map(|t| t.mech.mass_moment / t.mech.stiffness * t.magnet.first_order_gain())
+        .collect();
+    eprintln!("truth λ {truth:?}");
+    let (pooled, pooled_ci) = w.mass_pooled.unwrap();
+    assert!(
+        rel(pooled, truth[1]) < 0.45 && pooled_ci < 0.5 * pooled,
+        "pooled λ {pooled} ± {pooled_ci} vs {}",
+        truth[1]
+    );
+    let id = Config::load(&written).unwrap();
+    for (k, wc) in id.whiskers.iter().enumerate() {
+        let l = w.mass_coeff(k, w.sensors[k].wash_observable);
+        assert!(l > 0.0, "sensor {k}: λ {l}");
+        assert!(
+            (wc.mass_coeff - l).abs() < 1e-6,
+            "sensor {k}: {} vs {l}",
+            wc.mass_coeff
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -71,6 +71,8 @@ fn fly(cfg: &Config, sc: &Scenario, max_t: f64) -> (Flight, Sim) {
             throttle,
             n_rotors: tr.n_rotors,
             theta: th.iter().zip(th0.iter()).map(|(a, b)| a - b).collect(),
+            // Not measured here: the whisker fits keep the massless rod.
+            mass_unit: vec![],
         });
     }
     (Flight::new("sim", samples).unwrap(), sim)

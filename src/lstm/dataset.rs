@@ -142,6 +142,7 @@ pub fn build_flight(
         .collect();
     let mut ground = crate::pipeline::GroundZero::new(cfg, offsets);
     let mut earth = crate::pipeline::lstm_source::EarthCorrection::new(cfg);
+    let mut mass = crate::pipeline::MassCorrection::new(cfg);
     let rotors = crate::model::RotorModel::from_config(cfg)?;
     let mut inputs = LstmInputs::new(cfg)?;
     let mut frontend = Frontend::new(cfg);
@@ -151,7 +152,10 @@ pub fn build_flight(
     let mut samples: Vec<(u64, SVector<f64, INPUT_SIZE>)> = Vec::new();
     let (mut cycles, mut incomplete) = (0usize, 0usize);
     let mut process = |i: Input| match i.kind {
-        InputKind::Imu(imu) => inputs.on_imu(i.t_us, &imu),
+        InputKind::Imu(imu) => {
+            mass.on_imu(i.t_us, &imu);
+            inputs.on_imu(i.t_us, &imu);
+        }
         InputKind::Motors(m) => {
             let ch: Vec<f64> = m.pwm_us.iter().map(|p| f64::from(*p)).collect();
             if let Ok(out) = rotors.mix_channels(&ch) {
@@ -169,7 +173,8 @@ pub fn build_flight(
             let mut raw = [None; MAX_WHISKERS];
             for r in w.readings() {
                 if let Some(k) = slots.iter().position(|s| s.0 == r.sensor_id) {
-                    raw[k] = reading_theta(&earth.reading(k, r), slots[k].1, &Vector2::zeros());
+                    raw[k] = reading_theta(&earth.reading(k, r), slots[k].1, &Vector2::zeros())
+                        .map(|th| mass.theta(k, i.t_us, &th));
                 }
             }
             ground.on_cycle(i.t_us, &raw);

@@ -12,6 +12,7 @@
 
 pub mod aero;
 pub mod dynamics;
+pub mod mass_loading;
 pub mod rotor;
 pub mod wash;
 pub mod whisker;
@@ -21,6 +22,7 @@ pub use aero::{
     DragModel,
 };
 pub use dynamics::{quaternion_derivative, RigidBody};
+pub use mass_loading::{mass_loading_deflection, specific_force_at_b};
 pub use rotor::{ControlInput, RotorError, RotorModel, MAX_ROTORS};
 pub use wash::prop_wash_b;
 pub use whisker::{

@@ -5,10 +5,11 @@
 //! push(arrival, Input) ─► ReorderBuffer ─► in time order:
 //!     Motors    : PWM per channel → throttle → (f_cmd, τ_cmd) by the rotor model, held
 //!     Odometry  : predict to t, odometry update (initializes / re-initializes the filter)
-//!     Whiskers  : b (as recorded, f32) → θ (eq:from_b_to_theta, polarity, offsets;
+//!     Whiskers  : b (as recorded, f32) → θ (eq:from_b_to_theta, polarity, the rods' mass
+//!                 loading by the IMU's specific force off (`mass_loading`), offsets;
 //!                 offsets re-zeroed on the ground with the motors off, `ground_zero`) →
 //!                 predict to t, whisker update
-//!     Imu       : staleness only
+//!     Imu       : staleness, the mass-loading correction's specific force
 //!   and at every output tick T = k·period of the event timeline (before the first input
 //!   with t ≥ T): predict to T, estimate, health flags, contact detector → Output
 //! ```
@@ -32,6 +33,7 @@ mod contact;
 pub mod frontend;
 pub mod ground_zero;
 pub mod lstm_source;
+pub mod mass_loading;
 pub mod publish;
 mod reorder;
 pub mod synthetic;
@@ -40,6 +42,7 @@ pub mod types;
 pub use contact::ContactDetector;
 pub use ground_zero::GroundZero;
 pub use lstm_source::{pipeline_for, LstmInputs, LstmSource, LstmStep};
+pub use mass_loading::MassCorrection;
 pub use reorder::{Refused, ReorderBuffer, MAX_FUTURE_US};
 pub use types::*;
 
@@ -128,6 +131,8 @@ pub struct Pipeline {
     ground: GroundZero,
     /// The Earth's field taken off the readings (`filter.whisker_model.earth_field_ned_ut`).
     earth: lstm_source::EarthCorrection,
+    /// The rods' mass loading taken off the angles (`whiskers[i].mass_coeff`).
+    mass: MassCorrection,
 }
 
 fn us(s: f64) -> u64 {
@@ -201,6 +206,7 @@ impl Pipeline {
             lstm: None,
             last_airflow: AirflowSource::WhiskerModel,
             earth: lstm_source::EarthCorrection::new(cfg),
+            mass: MassCorrection::new(cfg),
             ground: GroundZero::new(cfg, offsets),
         })
     }
@@ -339,6 +345,7 @@ impl Pipeline {
         match input.kind {
             InputKind::Imu(imu) => {
                 self.last_imu_us = Some(t);
+                self.mass.on_imu(t, &imu);
                 if let Some(l) = self.lstm.as_mut() {
                     l.on_imu(t, &imu);
                 }
@@ -406,6 +413,11 @@ impl Pipeline {
         }
     }
 
+    /// The mass-loading correction (its counters: IMU samples refused, rest fallbacks).
+    pub fn mass_correction(&self) -> &MassCorrection {
+        &self.mass
+    }
+
     /// The current offset of whisker slot `i`: calibrated, or zeroed on the ground.
     pub fn whisker_offset(&self, i: usize) -> Vector2<f64> {
         self.ground.offset(i)
@@ -429,7 +441,8 @@ impl Pipeline {
             let r = self.earth.reading(i, r);
             match lstm_source::reading_theta(&r, self.slots[i].polarity, &Vector2::zeros()) {
                 Some(th) => {
-                    raw[i] = Some(th);
+                    // The rods' mass loading off, before the ground zero (`mass_loading`).
+                    raw[i] = Some(self.mass.theta(i, t, &th));
                     self.slots[i].last_ok_us = Some(t);
                 }
                 None => self.counters.whisker_rejects += 1,

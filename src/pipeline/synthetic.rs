@@ -30,6 +30,10 @@ pub struct Encoder {
     r_bs: Vec<nalgebra::Matrix3<f64>>,
     /// The Earth's field NED [µT] the chips see (`filter.whisker_model.earth_field_ned_ut`).
     earth_w: Option<Vector3<f64>>,
+    /// The rods' mass loading at the level rest value per whisker \[rad\]
+    /// (`whiskers[i].mass_coeff`; the synthetic flights have no IMU, so the pipeline's
+    /// [`super::MassCorrection`] takes exactly this off again).
+    mass_rest: Vec<nalgebra::Vector2<f64>>,
 }
 
 impl Encoder {
@@ -82,6 +86,12 @@ impl Encoder {
                 .whisker_model
                 .earth_field_ned_ut
                 .map(Vector3::from),
+            mass_rest: {
+                let m = super::MassCorrection::new(cfg);
+                (0..cfg.whiskers.len().min(crate::estimator::MAX_WHISKERS))
+                    .map(|i| m.unit_deflection(i, 0) * m.lambda(i))
+                    .collect()
+            },
         }
     }
 
@@ -104,9 +114,11 @@ impl Encoder {
         self.whiskers_at(angles, &nalgebra::UnitQuaternion::identity())
     }
 
-    /// Fields whose angles (`eq:from_b_to_theta`) minus the offsets are `theta`, plus the
-    /// Earth's field in each chip's axes at the attitude `q_wb` when the configuration has
-    /// one (`filter.whisker_model.earth_field_ned_ut`, which the pipeline subtracts again).
+    /// Fields whose angles (`eq:from_b_to_theta`) minus the offsets and the rods' rest sag
+    /// (`whiskers[i].mass_coeff` at the level rest value, which the pipeline takes off without
+    /// IMU samples) are `theta`, plus the Earth's field in each chip's axes at the attitude
+    /// `q_wb` when the configuration has one (`filter.whisker_model.earth_field_ned_ut`, which
+    /// the pipeline subtracts again).
     pub fn whiskers_at(
         &self,
         angles: &WhiskerAngles,
@@ -115,7 +127,11 @@ impl Encoder {
         let mut c = WhiskerCycle::default();
         for (i, &(id, sign)) in self.polarity.iter().enumerate() {
             let Some(th) = angles.theta[i] else { continue };
-            let (tx, ty) = (th.x + self.offsets[i][0], th.y + self.offsets[i][1]);
+            let sag = self.mass_rest.get(i).copied().unwrap_or_default();
+            let (tx, ty) = (
+                th.x + self.offsets[i][0] + sag.x,
+                th.y + self.offsets[i][1] + sag.y,
+            );
             let bz = B0_UT / (1.0 + tx.tan().powi(2) + ty.tan().powi(2)).sqrt();
             let mut b = Vector3::new(bz * ty.tan(), -bz * tx.tan(), bz) * sign;
             if let Some(e) = &self.earth_w {

@@ -98,6 +98,8 @@ fn encoder_round_trips_through_the_rotor_model_and_b_to_theta() {
     earth.on_odometry(&nalgebra::UnitQuaternion::identity());
     let clean = earth.reading(2, &c.readings()[0]);
     let th = lstm_source::reading_theta(&clean, slot.polarity, &p.whisker_offset(2)).unwrap();
+    // And the rods' rest sag (`mass_coeff`; no IMU samples: the level rest value).
+    let th = MassCorrection::new(&cfg).theta(2, 0, &th);
     assert!((th - Vector2::new(0.1, -0.2)).norm() < 1e-6, "{th}");
     let raw =
         lstm_source::reading_theta(&c.readings()[0], slot.polarity, &p.whisker_offset(2)).unwrap();

@@ -10,10 +10,11 @@
 //! - `thrust-scale`: `filter.thrust_scale` as configured, adaptation included (paper: s = 1,
 //!   not adapted);
 //! - `wash`: `whiskers[i].wash_coeff` as configured (paper: 0);
-//! - `whisker-model`: `filter.whisker_model` and `whiskers[i].rod_length` as configured (the
-//!   large-deflection equilibrium of the whisker measurement, the Earth's field taken off
-//!   the chip readings, the airflow at the fins; paper: off, none and 0,
-//!   `eq:whisker_measurement` at the pivot).
+//! - `whisker-model`: `filter.whisker_model`, `whiskers[i].rod_length` and
+//!   `whiskers[i].mass_coeff` as configured (the large-deflection equilibrium of the whisker
+//!   measurement, the Earth's field taken off the chip readings, the airflow at the fins, the
+//!   rods' mass loading by the specific force; paper: off, none, 0 and 0,
+//!   `eq:whisker_measurement` of a massless rod at the pivot).
 //!
 //! Every variant but `all-on` also uses the paper's constant whisker noise
 //! (`filter.r_theta_rel = 0`).
@@ -74,6 +75,7 @@ pub fn variant_config(cfg: &Config, variant: &str) -> Option<Config> {
         c.filter.whisker_model = crate::config::WhiskerModelConfig::default();
         for w in &mut c.whiskers {
             w.rod_length = 0.0;
+            w.mass_coeff = 0.0;
         }
     }
     if variant != "all-on" {
@@ -377,16 +379,29 @@ mod tests {
         full.filter.whisker_model.earth_field_ned_ut = Some([19.6, -4.9, 47.6]);
         assert!(full.filter.whisker_model.earth_field_ned_ut.is_some());
         assert!(full.whiskers.iter().all(|w| w.rod_length > 0.0));
+        for (i, w) in full.whiskers.iter_mut().enumerate() {
+            w.mass_coeff = 1e-4 * (i + 1) as f64;
+        }
         for v in ["paper", "rotor-drag", "thrust-scale", "wash"] {
             let c = variant_config(&full, v).unwrap();
             assert!(!c.filter.whisker_model.large_deflection, "{v}");
             assert!(c.filter.whisker_model.earth_field_ned_ut.is_none(), "{v}");
             assert!(c.whiskers.iter().all(|w| w.rod_length == 0.0), "{v}");
+            assert!(c.whiskers.iter().all(|w| w.mass_coeff == 0.0), "{v}");
         }
         let wm = variant_config(&full, "whisker-model").unwrap();
         assert_eq!(wm.filter.whisker_model, full.filter.whisker_model);
         for (a, b) in wm.whiskers.iter().zip(&full.whiskers) {
             assert_eq!(a.rod_length, b.rod_length);
+            assert_eq!(a.mass_coeff, b.mass_coeff);
+        }
+        for (a, b) in variant_config(&full, "all-on")
+            .unwrap()
+            .whiskers
+            .iter()
+            .zip(&full.whiskers)
+        {
+            assert_eq!(a.mass_coeff, b.mass_coeff);
         }
         assert_eq!(wm.drag.rotor_drag_coeff, 0.0);
         assert!(wm.whiskers.iter().all(|w| w.wash_coeff == 0.0));

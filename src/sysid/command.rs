@@ -116,10 +116,12 @@ pub fn run(
                 },
             )?;
             let _ = write!(text, "{w}");
-            // With an observable wash, the joint (c_i, κ_i) fit (the filter's whisker model
-            // has the wash term, `wash_coeff`); otherwise the configured model with κ_i = 0
-            // (the paper's c_i unless `filter.whisker_model.large_deflection`).
-            for s in &w.sensors {
+            // With an observable wash, the joint (c_i, κ_i, λ_i) fit (the filter's whisker
+            // model has the wash term, `wash_coeff`); otherwise the configured model with
+            // κ_i = 0 (the paper's c_i unless `filter.whisker_model.large_deflection`). λ_i
+            // (`mass_coeff`) of the same fit where observable, else the pooled λ of the rods
+            // where that is, else 0 (the massless rod; `WhiskerResult::mass_coeff`).
+            for (i, s) in w.sensors.iter().enumerate() {
                 let (c, k) = if s.wash_observable {
                     (s.coeff, s.wash)
                 } else {
@@ -127,6 +129,9 @@ pub fn run(
                 };
                 update.whisker_coeffs.push((s.id, c));
                 update.whisker_wash.push((s.id, k));
+                update
+                    .whisker_mass
+                    .push((s.id, w.mass_coeff(i, s.wash_observable)));
             }
             SysidOutcome::Whiskers(w, scale)
         }

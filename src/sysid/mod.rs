@@ -95,8 +95,15 @@ pub struct Sample {
     pub throttle: [f64; MAX_ROTORS],
     /// Number of rotors.
     pub n_rotors: usize,
-    /// Whisker deflection angles θ [rad], config whisker order; NaN = no reading.
+    /// Whisker deflection angles θ [rad], config whisker order; NaN = no reading. Raw as the
+    /// chips give them apart from the zero: the rods' mass loading is left in (it is
+    /// identified, [`whiskers`]).
     pub theta: Vec<Vector2<f64>>,
+    /// Per whisker (config order), the mass-loading deflection per unit mass coefficient
+    /// `J (f_s − f_s,zero)` \[m/s²\] ([`crate::pipeline::MassCorrection::unit_deflection`])
+    /// relative to its value when θ was zeroed, so that `θ ≈ drag + wash + λ_i · mass_unit`;
+    /// NaN where θ has no reading; empty when not measured.
+    pub mass_unit: Vec<Vector2<f64>>,
 }
 
 /// A flight: samples in time order, accelerations filled in.
@@ -337,6 +344,8 @@ pub struct ConfigUpdate {
     pub whisker_coeffs: Vec<(u8, f64)>,
     /// `wash_coeff` (propeller wash κ_i) of the `[[whiskers]]` with that `id`.
     pub whisker_wash: Vec<(u8, f64)>,
+    /// `mass_coeff` (the rod's mass loading λ_i) of the `[[whiskers]]` with that `id`.
+    pub whisker_mass: Vec<(u8, f64)>,
     /// Multiplies every `[[rotors]] thrust_max` (real thrust = scale × configured curve).
     pub thrust_scale: Option<f64>,
 }
@@ -374,6 +383,12 @@ pub fn write_config(input: &Path, out: &Path, update: &ConfigUpdate) -> Result<S
                 .whisker_wash
                 .iter()
                 .map(|&(id, k)| (id, "wash_coeff", k)),
+        )
+        .chain(
+            update
+                .whisker_mass
+                .iter()
+                .map(|&(id, l)| (id, "mass_coeff", l)),
         );
     for (id, key, x) in whisker_keys {
         let arr = doc["whiskers"]
@@ -431,6 +446,7 @@ mod tests {
             rotor_drag: Some(0.0123),
             whisker_coeffs: vec![(1, 0.01843)],
             whisker_wash: vec![(1, 0.3)],
+            whisker_mass: vec![(1, 0.000912)],
             thrust_scale: Some(0.9),
         };
         let text = write_config(&src, &out, &update).unwrap();
@@ -441,6 +457,7 @@ mod tests {
         let w1 = cfg.whiskers.iter().find(|w| w.id == 1).unwrap();
         assert_eq!(w1.coeff, 0.01843);
         assert_eq!(w1.wash_coeff, 0.3);
+        assert_eq!(w1.mass_coeff, 0.000912);
         let orig = crate::config::Config::load(&src).unwrap();
         for (r, o) in cfg.rotors.iter().zip(&orig.rotors) {
             assert!((r.thrust_max - 0.9 * o.thrust_max).abs() < 1e-6);
@@ -495,6 +512,7 @@ mod tests {
             throttle: [0.5; MAX_ROTORS],
             n_rotors: 6,
             theta: vec![],
+            mass_unit: vec![],
         };
         let f = Flight::new("t", (0..100).map(|i| mk(i as f64 * 0.02)).collect()).unwrap();
         assert!(f

@@ -14,7 +14,11 @@
 //!   rule ([`GroundZero`], `daemon.ground_zero_s`), so identification, replay and flight
 //!   see the same θ. Without such a segment the configured offsets apply, or none, and the
 //!   report says so;
-//! - acceleration by differentiating the velocity ([`Flight::new`]).
+//! - acceleration by differentiating the velocity ([`Flight::new`]);
+//! - per whisker the rods' mass-loading regressor from the IMU's specific force at the
+//!   whisker cycle ([`crate::pipeline::MassCorrection`]), zeroed by the same rule as θ (the
+//!   angles themselves keep the mass loading, whatever `mass_coeff` the config holds, so that
+//!   `sysid whiskers` can identify it).
 //!
 //! One file is one flight. Samples without fresh odometry or motor outputs are dropped and
 //! counted, never silently.
@@ -24,7 +28,7 @@ use crate::config::Config;
 use crate::model::RotorModel;
 use crate::pipeline::frontend::Frontend;
 use crate::pipeline::lstm_source::{reading_theta, EarthCorrection};
-use crate::pipeline::{GroundZero, Input, InputKind, WhiskerCycle};
+use crate::pipeline::{GroundZero, Input, InputKind, MassCorrection, WhiskerCycle};
 use crate::record::Record;
 use nalgebra::{Vector2, Vector3};
 use std::fmt;
@@ -128,6 +132,9 @@ fn cycle_theta(cfg: &Config, earth: &EarthCorrection, cycle: &WhiskerCycle) -> V
         .collect()
 }
 
+/// A whisker cycle of a recording: time \[µs\], θ and the mass-loading regressor per whisker.
+type Cycle = (u64, Vec<Vector2<f64>>, Vec<Vector2<f64>>);
+
 /// A flight from the records of one recording.
 pub fn flight_from_records(
     name: &Path,
@@ -166,16 +173,38 @@ pub fn flight_from_records(
         zero: WhiskerZero::None,
     };
 
-    // Whisker cycles in time order, for nearest-in-time lookup.
+    // Whisker cycles in time order, for nearest-in-time lookup, with the mass-loading
+    // regressor per whisker (NaN where θ is).
     let mut earth = EarthCorrection::new(cfg);
-    let cycles: Vec<(u64, Vec<Vector2<f64>>)> = inputs
+    let mut mass = MassCorrection::new(cfg);
+    let units = |mass: &MassCorrection, t: u64, th: &[Vector2<f64>]| -> Vec<Vector2<f64>> {
+        th.iter()
+            .enumerate()
+            .map(|(k, th)| {
+                if th.iter().all(|x| x.is_finite()) && k < crate::estimator::MAX_WHISKERS {
+                    mass.unit_deflection(k, t)
+                } else {
+                    Vector2::repeat(f64::NAN)
+                }
+            })
+            .collect()
+    };
+    let cycles: Vec<Cycle> = inputs
         .iter()
         .filter_map(|i| match &i.kind {
             InputKind::Odometry(o) => {
                 earth.on_odometry(&o.q_wb);
                 None
             }
-            InputKind::Whiskers(c) => Some((i.t_us, cycle_theta(cfg, &earth, c))),
+            InputKind::Imu(s) => {
+                mass.on_imu(i.t_us, s);
+                None
+            }
+            InputKind::Whiskers(c) => {
+                let th = cycle_theta(cfg, &earth, c);
+                let u = units(&mass, i.t_us, &th);
+                Some((i.t_us, th, u))
+            }
             _ => None,
         })
         .collect();
@@ -216,18 +245,19 @@ pub fn flight_from_records(
                     continue;
                 }
                 last_t = Some(input.t_us);
-                let k = cycles.partition_point(|(t, _)| *t < input.t_us);
+                let k = cycles.partition_point(|(t, _, _)| *t < input.t_us);
                 let near = [k.checked_sub(1), Some(k)]
                     .into_iter()
                     .flatten()
                     .filter_map(|j| cycles.get(j))
-                    .min_by_key(|(t, _)| t.abs_diff(input.t_us))
-                    .filter(|(t, _)| t.abs_diff(input.t_us) <= period_us / 2);
-                let theta = match near {
-                    Some((_, th)) => th.clone(),
+                    .min_by_key(|(t, _, _)| t.abs_diff(input.t_us))
+                    .filter(|(t, _, _)| t.abs_diff(input.t_us) <= period_us / 2);
+                let (theta, mass_unit) = match near {
+                    Some((_, th, u)) => (th.clone(), u.clone()),
                     None => {
                         rep.without_whiskers += 1;
-                        vec![Vector2::repeat(f64::NAN); cfg.whiskers.len()]
+                        let nan = vec![Vector2::repeat(f64::NAN); cfg.whiskers.len()];
+                        (nan.clone(), nan)
                     }
                 };
                 samples.push(Sample {
@@ -240,6 +270,7 @@ pub fn flight_from_records(
                     throttle: u,
                     n_rotors,
                     theta,
+                    mass_unit,
                 });
             }
             _ => {}
@@ -249,7 +280,12 @@ pub fn flight_from_records(
     // The whisker zero: the pipeline's on-ground zero as it stood when the motors first
     // spun up after it was applied (a landing at the end would zero again).
     let mut ground = GroundZero::new(cfg, &[]);
+    // The same state machine on the mass-loading regressor: its zero is the regressor's
+    // mean over the cycles that zeroed θ.
+    let mut ground_mass = GroundZero::new(cfg, &[]);
+    let mut mass = MassCorrection::new(cfg);
     let mut zero: Option<(u32, Vec<[f64; 2]>)> = None;
+    let mut zero_mass: Option<Vec<Vector2<f64>>> = None;
     let n_whiskers = cfg.whiskers.len().min(crate::estimator::MAX_WHISKERS);
     let zeroing = opt.calibrate_on_ground && ground.enabled();
     let mut earth = EarthCorrection::new(cfg);
@@ -263,30 +299,51 @@ pub fn flight_from_records(
                 };
                 let cycles = ground.segment_cycles();
                 ground.on_control(input.t_us, out.input.f_cmd);
+                ground_mass.on_control(input.t_us, out.input.f_cmd);
                 if ground.segments() > 0 && !ground.motors_off() {
                     // The motors spun up: the zero of the segment that just ended.
                     let z = (0..n_whiskers)
                         .map(|i| ground.offset(i).into())
                         .collect::<Vec<[f64; 2]>>();
                     zero = Some((cycles, z));
+                    zero_mass = Some((0..n_whiskers).map(|i| ground_mass.offset(i)).collect());
                     break;
                 }
             }
             InputKind::Odometry(o) => {
                 ground.on_odometry(&o.v_w);
+                ground_mass.on_odometry(&o.v_w);
                 earth.on_odometry(&o.q_wb);
             }
             InputKind::Whiskers(c) => {
                 let th = cycle_theta(cfg, &earth, c);
+                let u = units(&mass, input.t_us, &th);
                 let mut raw = [None; crate::estimator::MAX_WHISKERS];
-                for (r, t) in raw.iter_mut().zip(&th) {
+                let mut raw_mass = [None; crate::estimator::MAX_WHISKERS];
+                for ((r, rm), (t, u)) in raw
+                    .iter_mut()
+                    .zip(raw_mass.iter_mut())
+                    .zip(th.iter().zip(&u))
+                {
                     *r = Some(*t);
+                    *rm = t.iter().all(|x| x.is_finite()).then_some(*u);
                 }
                 ground.on_cycle(input.t_us, &raw);
+                ground_mass.on_cycle(input.t_us, &raw_mass);
             }
-            InputKind::Imu(_) => {}
+            InputKind::Imu(s) => mass.on_imu(input.t_us, s),
         }
     }
+    // Without an on-ground zero the regressor is taken relative to the level rest value,
+    // what a calibration on level ground holds.
+    let zero_mass = zero_mass.unwrap_or_else(|| {
+        let rest = mass.rest();
+        (0..n_whiskers)
+            .map(|i| {
+                crate::model::mass_loading_deflection(&mass.pivot_specific_force_s(i, &rest), 1.0)
+            })
+            .collect()
+    });
     let (subtract, zero_kind) = match zero {
         Some((cycles, z)) => (
             z.clone(),
@@ -303,6 +360,9 @@ pub fn flight_from_records(
     for s in &mut samples {
         for (th, z) in s.theta.iter_mut().zip(&subtract) {
             *th -= Vector2::from(*z);
+        }
+        for (u, z) in s.mass_unit.iter_mut().zip(&zero_mass) {
+            *u -= z;
         }
     }
     rep.zero = zero_kind;

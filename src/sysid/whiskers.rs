@@ -38,13 +38,24 @@
 //! observable there, that is the identified κ_i (`wash`); the joint fit's is kept as
 //! `wash_joint`. A rod along the rotor axis (the top whisker) sees no hover deflection from
 //! the wash: its κ_i stays the joint fit's.
+//!
+//! **The rods' mass loading** (issue 7, beyond the paper, [`crate::model::mass_loading`]):
+//! with `fit_mass` the model has the term `λ_i J (f_s − f_s,zero)` (the IMU's specific force
+//! at the pivot, relative to its value when θ was zeroed, [`super::Sample::mass_unit`]).
+//! λ_i comes from a weighted linear least-squares fit on the residual of the (c_i, κ_i)
+//! model, alternated with its Gauss–Newton (`mass_fit`, `fit_with_mass`); the hover κ_i
+//! refinement then uses that λ_i. The loading is a few mrad against tens of mrad of model
+//! error at speed that correlates with the specific force, so the weights favour the slow,
+//! manoeuvring samples; the fit is pooled over the rods too, for rods whose own λ_i is not
+//! observable (the top rod: in free flight its load is the drag over the mass, collinear
+//! with its airflow).
 
 use super::{Flight, SysidError};
 use crate::config::Config;
 use crate::model::{
     airflow_at_whisker_s, prop_wash_b, whisker_deflection, RotorModel, WhiskerGeometry,
 };
-use nalgebra::{Matrix2, Vector2, Vector3};
+use nalgebra::{Matrix3, Vector2, Vector3};
 use std::fmt;
 
 /// Options of the whisker fit.
@@ -57,6 +68,10 @@ pub struct WhiskerOptions {
     pub decimate: f64,
     /// Fit the propeller wash (else the paper's model, κ = 0).
     pub fit_wash: bool,
+    /// Fit the rods' mass coefficient λ_i (else the paper's massless rod, λ = 0).
+    pub fit_mass: bool,
+    /// The drag model's relative error ε for the weights of the λ fit (see `mass_fit`).
+    pub mass_rel_error: f64,
 }
 
 impl Default for WhiskerOptions {
@@ -65,6 +80,8 @@ impl Default for WhiskerOptions {
             thrust_scale: 1.0,
             decimate: 0.04,
             fit_wash: true,
+            fit_mass: true,
+            mass_rel_error: 0.2,
         }
     }
 }
@@ -99,6 +116,24 @@ pub struct SensorFit {
     pub n_hover: usize,
     /// Whether κ_i is observable from these data.
     pub wash_observable: bool,
+    /// Identified mass coefficient λ_i [rad/(m/s²)] of the fit with the wash (0 when not
+    /// fitted).
+    pub mass: f64,
+    /// 95 % half-width of λ_i (infinite when not fitted).
+    pub mass_ci95: f64,
+    /// λ_i of the fit without the wash (κ_i = 0), with [`Self::coeff_no_wash`].
+    pub mass_no_wash: f64,
+    /// Whether [`Self::mass_no_wash`] is observable (same rule as [`Self::mass_observable`]).
+    pub mass_no_wash_observable: bool,
+    /// Whether λ_i is observable from these data (its 95 % half-width below half its size,
+    /// or below 1e-4 rad/(m/s²)), and the rod is not along the thrust axis
+    /// ([`Self::along_thrust`]).
+    pub mass_observable: bool,
+    /// The rod points along the rotor axis z_B (|z_S · z_B| > [`ALONG_THRUST_COS`]): its load
+    /// in free flight is the drag (and touch) over the mass, collinear with its airflow, so
+    /// its own λ_i is left out of the pooled fit and not used.
+    pub along_thrust: bool,
+
     /// RMS residual of θ [rad] (both axes).
     pub rms_residual: f64,
     /// RMS residual of the paper's model [rad].
@@ -112,6 +147,33 @@ pub struct SensorFit {
 pub struct WhiskerResult {
     /// Per sensor, config order.
     pub sensors: Vec<SensorFit>,
+    /// λ and its 95 % half-width pooled over the sensors not along the thrust axis (the rods
+    /// of one build), from the fits with the wash; `None` when λ was not fitted.
+    pub mass_pooled: Option<(f64, f64)>,
+}
+
+impl WhiskerResult {
+    /// The mass coefficient to configure for sensor `k` with the fit with (`with_wash`) or
+    /// without the wash: its own λ where observable, else the pooled λ where that is
+    /// observable (a rod along the thrust axis, like the top whisker, has in free flight a
+    /// load that is the drag over the mass, collinear with its airflow: λ is not observable
+    /// from its own readings, but the rods are one build), else 0 (the massless rod).
+    pub fn mass_coeff(&self, k: usize, with_wash: bool) -> f64 {
+        let Some(s) = self.sensors.get(k) else {
+            return 0.0;
+        };
+        let own = if with_wash {
+            s.mass_observable.then_some(s.mass)
+        } else {
+            s.mass_no_wash_observable.then_some(s.mass_no_wash)
+        };
+        own.or_else(|| {
+            self.mass_pooled
+                .filter(|(l, ci)| *ci < 0.5 * l.abs().max(2e-4))
+                .map(|(l, _)| l)
+        })
+        .unwrap_or(0.0)
+    }
 }
 
 impl fmt::Display for WhiskerResult {
@@ -119,7 +181,7 @@ impl fmt::Display for WhiskerResult {
         writeln!(f, "whisker identification (no-wind flights, v_air = −v):")?;
         writeln!(
             f,
-            "  id      n   c_config   c_paper        c_i ± 95%           κ_wash ± 95% [(m/s)/√N]   rms θ [mrad] (paper)   n (θ∝|v|^n)"
+            "  id      n   c_config   c_paper        c_i ± 95%           κ_wash ± 95% [(m/s)/√N]   λ_mass ± 95% [mrad/(m/s²)]   rms θ [mrad] (paper)   n (θ∝|v|^n)"
         )?;
         for s in &self.sensors {
             let wash = if s.wash_observable {
@@ -127,9 +189,19 @@ impl fmt::Display for WhiskerResult {
             } else {
                 "  unobservable     ".to_string()
             };
+            let mass = if s.mass_ci95.is_finite() {
+                format!(
+                    "{:7.4} ± {:.4}{}",
+                    1e3 * s.mass,
+                    1e3 * s.mass_ci95,
+                    if s.mass_observable { " " } else { "?" }
+                )
+            } else {
+                "  not fitted      ".to_string()
+            };
             writeln!(
                 f,
-                "  {:2} {:6}   {:.5}   {:.5}   {:.5} ± {:.5}   {}        {:6.2} ({:6.2})        {:.2}",
+                "  {:2} {:6}   {:.5}   {:.5}   {:.5} ± {:.5}   {}        {}          {:6.2} ({:6.2})        {:.2}",
                 s.id,
                 s.n,
                 s.coeff_config,
@@ -137,6 +209,7 @@ impl fmt::Display for WhiskerResult {
                 s.coeff,
                 s.coeff_ci95,
                 wash,
+                mass,
                 1e3 * s.rms_residual,
                 1e3 * s.rms_residual_paper,
                 s.exponent
@@ -152,6 +225,14 @@ impl fmt::Display for WhiskerResult {
                 writeln!(f, "  WARNING: sensor {}: deflection does not follow the quadratic law (n = {:.2})", s.id, s.exponent)?;
             }
         }
+        if let Some((l, ci)) = self.mass_pooled {
+            writeln!(
+                f,
+                "  mass loading λ pooled over the rods: {:.4} ± {:.4} mrad/(m/s²) (? = not observable; a rod without its own λ gets the pooled one if observable)",
+                1e3 * l,
+                1e3 * ci
+            )?;
+        }
         Ok(())
     }
 }
@@ -162,6 +243,8 @@ struct Obs {
     wash_unit: f64,
     /// A steady-hover sample (speed < [`HOVER_SPEED`], rate < [`HOVER_RATE`]).
     hover: bool,
+    /// Mass-loading deflection per unit λ (zero when not measured).
+    mass_unit: Vector2<f64>,
 }
 
 /// Largest speed of a hover sample for the κ refinement \[m/s\].
@@ -185,6 +268,7 @@ fn hover_kappa(
     obs: &[Obs],
     c: f64,
     kappa0: f64,
+    lambda: f64,
 ) -> Option<(f64, f64, f64, usize)> {
     let mut used: Vec<&Obs> = obs.iter().filter(|o| o.hover).collect();
     if used.len() < MIN_HOVER_SAMPLES {
@@ -198,11 +282,11 @@ fn hover_kappa(
         if pass == 1 {
             let mut r: Vec<f64> = used
                 .iter()
-                .map(|o| (o.theta - predict(g, o, c, kappa)).norm())
+                .map(|o| (o.theta - predict(g, o, c, kappa, lambda)).norm())
                 .collect();
             r.sort_by(f64::total_cmp);
             let limit = HOVER_OUTLIER_FACTOR * r[r.len() / 2];
-            used.retain(|o| (o.theta - predict(g, o, c, kappa)).norm() <= limit);
+            used.retain(|o| (o.theta - predict(g, o, c, kappa, lambda)).norm() <= limit);
             if used.len() < MIN_HOVER_SAMPLES {
                 return None;
             }
@@ -210,8 +294,9 @@ fn hover_kappa(
         for _ in 0..30 {
             let (mut jtj, mut jtr) = (0.0, 0.0);
             for o in &used {
-                let r = o.theta - predict(g, o, c, kappa);
-                let d = (predict(g, o, c, kappa + h) - predict(g, o, c, kappa - h)) / (2.0 * h);
+                let r = o.theta - predict(g, o, c, kappa, lambda);
+                let d = (predict(g, o, c, kappa + h, lambda) - predict(g, o, c, kappa - h, lambda))
+                    / (2.0 * h);
                 jtj += d.norm_squared();
                 jtr += d.dot(&r);
             }
@@ -228,7 +313,7 @@ fn hover_kappa(
     }
     let sse = used
         .iter()
-        .map(|o| (o.theta - predict(g, o, c, kappa)).norm_squared())
+        .map(|o| (o.theta - predict(g, o, c, kappa, lambda)).norm_squared())
         .sum();
     Some((kappa, info, sse, used.len()))
 }
@@ -245,62 +330,182 @@ fn predict_paper(g: &WhiskerGeometry, o: &Obs, c: f64) -> Vector2<f64> {
 }
 
 /// The configured model's deflection (the filter's: wash, and the large-deflection
-/// equilibrium when `filter.whisker_model.large_deflection` is set).
-fn predict(g: &WhiskerGeometry, o: &Obs, c: f64, kappa: f64) -> Vector2<f64> {
-    WhiskerGeometry { coeff: c, ..*g }.deflection_s(&airflow_s(g, o, kappa))
+/// equilibrium when `filter.whisker_model.large_deflection` is set), plus the rods' mass
+/// loading λ · `mass_unit` ([`crate::model::mass_loading_deflection`]).
+fn predict(g: &WhiskerGeometry, o: &Obs, c: f64, kappa: f64, lambda: f64) -> Vector2<f64> {
+    WhiskerGeometry { coeff: c, ..*g }.deflection_s(&airflow_s(g, o, kappa)) + o.mass_unit * lambda
 }
 
-/// Gauss–Newton fit of `(c, κ)` (`fit_wash`) or of c alone (κ = 0) of the configured
-/// model, from `c0`; returns `(c, κ, JᵀJ)` (JᵀJ with a zero κ row/column for c alone).
-fn gauss_newton(
+/// A Gauss–Newton fit of the configured model's parameters `p = (c, κ, λ)`.
+#[derive(Clone)]
+struct Fit {
+    p: Vector3<f64>,
+    /// JᵀJ, with identity rows/columns for the parameters not fitted.
+    info: Matrix3<f64>,
+}
+
+/// Gauss–Newton fit of c and, with `fit_wash`, κ (else 0) of the configured model, from
+/// `c0`, with the mass coefficient held at `lambda` (the parameter vector is `(c, κ, λ)`).
+fn gauss_newton(g: &WhiskerGeometry, obs: &[Obs], c0: f64, fit_wash: bool, lambda: f64) -> Fit {
+    let fit_mass = false;
+    let active = [true, fit_wash, fit_mass];
+    let mut p = Vector3::new(c0, 0.0, lambda);
+    let mut info = Matrix3::identity();
+    for _ in 0..30 {
+        let mut jtj = Matrix3::zeros();
+        let mut jtr = Vector3::zeros();
+        let (hc, hk) = (1e-6 * p.x.abs().max(1e-6), 1e-4);
+        for o in obs {
+            let pr = predict(g, o, p.x, p.y, p.z);
+            let r = o.theta - pr;
+            // The paper's model is linear in c; the large-deflection one is not.
+            let dc = if g.large_deflection {
+                (predict(g, o, p.x + hc, p.y, p.z) - predict(g, o, p.x - hc, p.y, p.z)) / (2.0 * hc)
+            } else {
+                (pr - o.mass_unit * p.z) / p.x
+            };
+            let dk = if fit_wash {
+                (predict(g, o, p.x, p.y + hk, p.z) - predict(g, o, p.x, p.y - hk, p.z)) / (2.0 * hk)
+            } else {
+                Vector2::zeros()
+            };
+            // Linear in λ.
+            let dl = if fit_mass {
+                o.mass_unit
+            } else {
+                Vector2::zeros()
+            };
+            for k in 0..2 {
+                let j = Vector3::new(dc[k], dk[k], dl[k]);
+                jtj += j * j.transpose();
+                jtr += j * r[k];
+            }
+        }
+        for (k, on) in active.iter().enumerate() {
+            if !on {
+                jtj.row_mut(k).fill(0.0);
+                jtj.column_mut(k).fill(0.0);
+                jtj[(k, k)] = 1.0;
+                jtr[k] = 0.0;
+            }
+        }
+        info = jtj;
+        let Some(step) = jtj.try_inverse().map(|i| i * jtr) else {
+            break;
+        };
+        p += step;
+        if step.x.abs() < 1e-9 * p.x.abs() && step.y.abs() < 1e-7 && step.z.abs() < 1e-9 {
+            break;
+        }
+    }
+    Fit { p, info }
+}
+
+/// Sums of the weighted linear least-squares fit of λ on the residual of the drag and wash
+/// model ([`mass_fit`]); they add up over sensors for the pooled λ.
+#[derive(Debug, Clone, Copy, Default)]
+struct MassSums {
+    /// Σ w u·r.
+    ur: f64,
+    /// Σ w |u|².
+    uu: f64,
+    /// Σ w |r|².
+    rr: f64,
+    /// Residual components.
+    m: usize,
+}
+
+impl MassSums {
+    fn add(&mut self, o: &Self) {
+        self.ur += o.ur;
+        self.uu += o.uu;
+        self.rr += o.rr;
+        self.m += o.m;
+    }
+
+    /// λ and its 95 % half-width (infinite without information).
+    fn lambda(&self) -> (f64, f64) {
+        if self.uu <= 0.0 || self.m < 2 {
+            return (0.0, f64::INFINITY);
+        }
+        let l = self.ur / self.uu;
+        let chi2 = (self.rr - l * self.ur).max(0.0);
+        (l, 1.96 * (chi2 / (self.m - 1) as f64 / self.uu).sqrt())
+    }
+}
+
+/// A rod with |z_S · z_B| above this is along the thrust axis ([`SensorFit::along_thrust`]).
+pub const ALONG_THRUST_COS: f64 = 0.9;
+
+/// The noise floor σ₀ of the weighted λ fit \[rad\] (chip noise and turbulence in hover).
+const MASS_FIT_SIGMA0: f64 = 2e-3;
+
+/// The weighted least-squares sums of λ for the model `(c, κ)`: residual
+/// `r = θ − θ̂(c, κ)` on the regressor `u` (the mass-loading deflection per unit λ), each
+/// sample weighted by `1 / (σ₀² + (ε |θ̂|)²)` with ε = `rel_error`, the relative error of the
+/// drag model (the filter's own `r_theta`/`r_theta_rel` noise model). The mass loading is a
+/// few mrad; the drag model's error at speed is tens (the rods' large deflection, the fins'
+/// anisotropy), and it correlates with the specific force, which grows with the drag: the
+/// weights take λ from the slow, manoeuvring samples, where the mass loading is not buried.
+fn mass_fit(
+    g: &WhiskerGeometry,
+    obs: &[Obs],
+    c: f64,
+    kappa: f64,
+    fit_wash: bool,
+    rel_error: f64,
+) -> MassSums {
+    let mut s = MassSums::default();
+    // With the wash, κ is refitted in the same weighted fit (the wash also grows with the
+    // thrust, like the guard rods' load): its direction is projected out of u and r.
+    let (mut kk, mut ku, mut kr) = (0.0, 0.0, 0.0);
+    let hk = 1e-4;
+    for o in obs {
+        let th = predict(g, o, c, kappa, 0.0);
+        let w = 1.0 / (MASS_FIT_SIGMA0 * MASS_FIT_SIGMA0 + (rel_error * th.norm()).powi(2));
+        let r = o.theta - th;
+        s.ur += w * o.mass_unit.dot(&r);
+        s.uu += w * o.mass_unit.norm_squared();
+        s.rr += w * r.norm_squared();
+        s.m += 2;
+        if fit_wash {
+            let dk = (predict(g, o, c, kappa + hk, 0.0) - predict(g, o, c, kappa - hk, 0.0))
+                / (2.0 * hk);
+            kk += w * dk.norm_squared();
+            ku += w * dk.dot(&o.mass_unit);
+            kr += w * dk.dot(&r);
+        }
+    }
+    if fit_wash && kk > 0.0 {
+        s.ur -= ku * kr / kk;
+        s.uu -= ku * ku / kk;
+        s.rr -= kr * kr / kk;
+        s.m -= 1;
+    }
+    s
+}
+
+/// The drag-and-wash fit `(c, κ)` (GN, `fit_wash`) alternated with the weighted λ fit
+/// ([`mass_fit`]) twice from λ = 0 (λ only with `fit_mass`); returns the final fit and the λ
+/// sums.
+fn fit_with_mass(
     g: &WhiskerGeometry,
     obs: &[Obs],
     c0: f64,
     fit_wash: bool,
-) -> (f64, f64, Matrix2<f64>) {
-    let (mut c, mut kappa) = (c0, 0.0);
-    let mut info = Matrix2::zeros();
-    for _ in 0..30 {
-        let mut jtj = Matrix2::zeros();
-        let mut jtr = Vector2::zeros();
-        let (hc, hk) = (1e-6 * c.abs().max(1e-6), 1e-4);
-        for o in obs {
-            let p = predict(g, o, c, kappa);
-            let r = o.theta - p;
-            // The paper's model is linear in c; the large-deflection one is not.
-            let dc = if g.large_deflection {
-                (predict(g, o, c + hc, kappa) - predict(g, o, c - hc, kappa)) / (2.0 * hc)
-            } else {
-                p / c
-            };
-            let dk = if fit_wash {
-                (predict(g, o, c, kappa + hk) - predict(g, o, c, kappa - hk)) / (2.0 * hk)
-            } else {
-                Vector2::zeros()
-            };
-            for (rr, (a, b)) in r.iter().zip(dc.iter().zip(dk.iter())) {
-                jtj += Matrix2::new(a * a, a * b, a * b, b * b);
-                jtr += Vector2::new(a * rr, b * rr);
-            }
+    fit_mass: bool,
+    rel_error: f64,
+) -> (Fit, MassSums) {
+    let mut fit = gauss_newton(g, obs, c0, fit_wash, 0.0);
+    let mut sums = MassSums::default();
+    if fit_mass {
+        for _ in 0..2 {
+            sums = mass_fit(g, obs, fit.p.x, fit.p.y, fit_wash, rel_error);
+            fit = gauss_newton(g, obs, fit.p.x, fit_wash, sums.lambda().0);
         }
-        info = jtj;
-        let step = if fit_wash {
-            match jtj.try_inverse() {
-                Some(i) => i * jtr,
-                None => break,
-            }
-        } else if jtj[(0, 0)] > 0.0 {
-            Vector2::new(jtr.x / jtj[(0, 0)], 0.0)
-        } else {
-            break;
-        };
-        c += step.x;
-        kappa += step.y;
-        if step.x.abs() < 1e-9 * c.abs() && step.y.abs() < 1e-7 {
-            break;
-        }
+        sums = mass_fit(g, obs, fit.p.x, fit.p.y, fit_wash, rel_error);
     }
-    (c, kappa, info)
+    (fit, sums)
 }
 
 /// Identifies c_i (and κ_i) of every configured whisker.
@@ -314,6 +519,7 @@ pub fn identify(
         message: e.to_string(),
     })?;
     let mut sensors = Vec::new();
+    let mut pooled = MassSums::default();
     for (k, wc) in cfg.whiskers.iter().enumerate() {
         let geo = WhiskerGeometry::from_configs(wc, &cfg.filter.whisker_model).ok_or(
             SysidError::Config {
@@ -338,11 +544,18 @@ pub fn identify(
                 // Airflow at the sensor without wash, body frame (rotation lever arm included).
                 let v_inf_b =
                     -s.q_wb.inverse_transform_vector(&s.v_w) - s.omega_b.cross(&geo.r_air_b);
+                let mass_unit = s
+                    .mass_unit
+                    .get(k)
+                    .copied()
+                    .filter(|u| u.iter().all(|x| x.is_finite()))
+                    .unwrap_or_else(Vector2::zeros);
                 obs.push(Obs {
                     theta: *th,
                     v_b: v_inf_b,
                     wash_unit: prop_wash_b(1.0, &thrust).z,
                     hover: s.v_w.norm() < HOVER_SPEED && s.omega_b.norm() < HOVER_RATE,
+                    mass_unit,
                 });
             }
         }
@@ -365,42 +578,59 @@ pub fn identify(
             return Err(SysidError::Singular { what: "whiskers" });
         }
         let c_paper = num / den;
-        let sse = |c: f64, kp: f64| {
+        let sse = |p: &Vector3<f64>| {
             obs.iter()
-                .map(|o| (o.theta - predict(&geo, o, c, kp)).norm_squared())
+                .map(|o| (o.theta - predict(&geo, o, p.x, p.y, p.z)).norm_squared())
                 .sum::<f64>()
         };
+        // λ needs a regressor that varies: none without IMU data.
+        let fit_mass = opt.fit_mass
+            && obs.iter().map(|o| o.mass_unit.norm_squared()).sum::<f64>() > 1e-6 * n as f64;
         let rms_paper = (obs
             .iter()
             .map(|o| (o.theta - predict_paper(&geo, o, c_paper)).norm_squared())
             .sum::<f64>()
             / (2 * n) as f64)
             .sqrt();
-        // Gauss–Newton on (c, κ) of the configured model, and on c alone (κ = 0).
-        let (c_no_wash, _, _) = gauss_newton(&geo, &obs, c_paper, false);
-        let (c, kappa, info) = if opt.fit_wash {
-            gauss_newton(&geo, &obs, c_no_wash, true)
+        // Gauss–Newton on (c, κ) of the configured model, and on c alone (κ = 0), each with
+        // the weighted λ fit alternated.
+        let rel = opt.mass_rel_error;
+        let (no_wash, no_wash_sums) = fit_with_mass(&geo, &obs, c_paper, false, fit_mass, rel);
+        let c_no_wash = no_wash.p.x;
+        let (fit, sums) = if opt.fit_wash {
+            fit_with_mass(&geo, &obs, c_no_wash, true, fit_mass, rel)
         } else {
-            (c_no_wash, 0.0, Matrix2::zeros())
+            (no_wash.clone(), no_wash_sums)
         };
-        let s_final = sse(c, kappa);
-        let s2 = s_final / (2 * n - 2) as f64;
-        let (coeff_ci95, wash_ci95) = match info.try_inverse() {
-            Some(cov) if opt.fit_wash => (
-                1.96 * (s2 * cov[(0, 0)]).sqrt(),
-                1.96 * (s2 * cov[(1, 1)]).sqrt(),
-            ),
-            _ => (
-                1.96 * (s_final / (2 * n - 1) as f64 / den).sqrt(),
-                f64::INFINITY,
-            ),
+        let (c, kappa) = (fit.p.x, fit.p.y);
+        let (lambda, mass_ci95) = if fit_mass {
+            sums.lambda()
+        } else {
+            (0.0, f64::INFINITY)
         };
+        let along_thrust = geo.r_bs.column(2).z.abs() > ALONG_THRUST_COS;
+        if fit_mass && !along_thrust {
+            pooled.add(&sums);
+        }
+        let s_final = sse(&fit.p);
+        let n_par = 1 + usize::from(opt.fit_wash);
+        let s2 = s_final / (2 * n - n_par) as f64;
+        let ci = |k: usize| match fit.info.try_inverse() {
+            Some(cov) => 1.96 * (s2 * cov[(k, k)]).sqrt(),
+            None => f64::INFINITY,
+        };
+        let coeff_ci95 = if n_par > 1 {
+            ci(0)
+        } else {
+            1.96 * (s_final / (2 * n - 1) as f64 / den).sqrt()
+        };
+        let wash_ci95 = if opt.fit_wash { ci(1) } else { f64::INFINITY };
         let mut wash_observable =
             opt.fit_wash && wash_ci95.is_finite() && wash_ci95 < 0.5 * kappa.abs().max(0.05);
         let (wash_joint, mut wash_ci95, mut n_hover) = (kappa, wash_ci95, 0);
         let mut kappa = kappa;
         if wash_observable {
-            if let Some((kh, info, sse, nh)) = hover_kappa(&geo, &obs, c, kappa) {
+            if let Some((kh, info, sse, nh)) = hover_kappa(&geo, &obs, c, kappa, lambda) {
                 let ci = 1.96 * (sse / (2 * nh - 1) as f64 / info).sqrt();
                 if info > 0.0 && ci.is_finite() && ci < 0.2 * kh {
                     (kappa, wash_ci95, n_hover) = (kh, ci, nh);
@@ -408,6 +638,10 @@ pub fn identify(
             }
             wash_observable = true;
         }
+        let mass_observable = fit_mass
+            && !along_thrust
+            && mass_ci95.is_finite()
+            && mass_ci95 < 0.5 * lambda.abs().max(2e-4);
         // Quadratic law: |θ| |v_s| / |v_s,xy| = c |v_s|^n.
         let (mut sx, mut sy, mut sxx, mut sxy, mut m) = (0.0, 0.0, 0.0, 0.0, 0.0);
         for o in &obs {
@@ -415,8 +649,9 @@ pub fn identify(
                 .r_bs
                 .tr_mul(&(o.v_b + Vector3::new(0.0, 0.0, kappa * o.wash_unit)));
             let (sp, xy) = (v_s.norm(), v_s.xy().norm());
-            if sp > 1.0 && xy > 0.5 * sp && o.theta.norm() > 0.0 {
-                let (x, y) = (sp.ln(), (o.theta.norm() * sp / xy).ln());
+            let th = (o.theta - o.mass_unit * lambda).norm();
+            if sp > 1.0 && xy > 0.5 * sp && th > 0.0 {
+                let (x, y) = (sp.ln(), (th * sp / xy).ln());
                 sx += x;
                 sy += y;
                 sxx += x * x;
@@ -442,12 +677,26 @@ pub fn identify(
             wash_joint,
             n_hover,
             wash_observable,
+            mass: lambda,
+            mass_ci95,
+            mass_no_wash: no_wash_sums.lambda().0,
+            along_thrust,
+            mass_no_wash_observable: fit_mass && !along_thrust && {
+                let (l, ci) = no_wash_sums.lambda();
+                ci < 0.5 * l.abs().max(2e-4)
+            },
+            mass_observable,
             rms_residual: (s_final / (2 * n) as f64).sqrt(),
             rms_residual_paper: rms_paper,
             exponent,
         });
     }
-    Ok(WhiskerResult { sensors })
+    let (l, ci) = pooled.lambda();
+    let mass_pooled = (pooled.m > 0).then_some((l, ci));
+    Ok(WhiskerResult {
+        sensors,
+        mass_pooled,
+    })
 }
 
 #[cfg(test)]
@@ -512,6 +761,7 @@ mod tests {
                 throttle,
                 n_rotors: n,
                 theta,
+                mass_unit: vec![],
             });
         }
         Flight::new("synthetic", samples).unwrap()
