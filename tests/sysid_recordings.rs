@@ -239,11 +239,12 @@ fn sysid_reports_unusable_input_clearly() {
 ///
 /// The loading is a few mrad against tens of mrad of drag-model error at speed (the rods'
 /// large deflection, the fins' anisotropy, the wash's shape), which correlates with the
-/// specific force: the fit is biased low (measured here: pooled over the guard rods
-/// 0.58e-3 ± 0.21e-3 against the truth's 0.90e-3, 36 % low; the rear guards 0.64e-3 and
-/// 0.58e-3; on the whole 190 s flight 0.51e-3). Tolerances: the pooled λ (the rods are one
-/// build) within 45 % of the truth and observable (95 % half-width below half of it); every
-/// configured λ positive (the top rod, along the thrust axis, gets the pooled one), and the
+/// specific force: the fit weighs the slow samples (`mass_rel_error`) and reads low
+/// (measured here: pooled over the guard rods 0.79e-3 ± 0.15e-3 against the truth's
+/// 0.90e-3, 12 % low; the rear guards 0.81e-3 and 0.82e-3; on the whole 190 s flight
+/// 0.80e-3). Tolerances: the pooled λ (the rods are one build) within 25 % of the truth and
+/// observable (95 % half-width below half of it); every configured λ positive (the top rod,
+/// along the thrust axis, gets the pooled one), and the
 /// written config holds `WhiskerResult::mass_coeff` for each sensor.
 #[test]
 fn sysid_whiskers_identifies_the_rods_mass_loading() {
@@ -308,7 +309,7 @@ fn sysid_whiskers_identifies_the_rods_mass_loading() {
     eprintln!("truth λ {truth:?}");
     let (pooled, pooled_ci) = w.mass_pooled.unwrap();
     assert!(
-        rel(pooled, truth[1]) < 0.45 && pooled_ci < 0.5 * pooled,
+        rel(pooled, truth[1]) < 0.25 && pooled_ci < 0.5 * pooled,
         "pooled λ {pooled} ± {pooled_ci} vs {}",
         truth[1]
     );

@@ -282,9 +282,9 @@ fn mass_term_predicts_the_simulated_rods_mass_loading() {
 /// massless rod of `eq:whisker_measurement` reads as airflow. The shipped filter (the mass
 /// term and the Earth's field on) against the same without the mass term (the Earth's field
 /// alone), without either, and with the simulator's own λ: the lateral airflow error must
-/// drop with the term on (by 40 % with the identified λ, 70 % with the truth's), with the
-/// truth's λ the x/y airflow error must also beat that without either term (whose errors
-/// partly cancel), the touch error no worse.
+/// drop with the term on (by 70 %, identified or the truth's λ), and the x/y airflow error
+/// must beat that without either term (whose errors partly cancel), the touch error no
+/// worse.
 #[test]
 fn mass_term_cuts_the_airflow_error_under_a_pull() {
     use hil::recording::{record_to_records, RecordingOptions};
@@ -343,21 +343,23 @@ fn mass_term_cuts_the_airflow_error_under_a_pull() {
     }
     let ((air, touch), (air_nm, touch_nm)) = (out[0], out[1]);
     let ((air_0, _), (air_t, touch_t)) = (out[2], out[3]);
-    // Measured: airflow x/y 0.018/0.087 m/s shipped, 0.018/0.184 without the mass term (the
+    // Measured: airflow x/y 0.021/0.029 m/s shipped, 0.018/0.184 without the mass term (the
     // Earth's field alone), 0.065/0.016 without either (the uncorrected Earth field happens to
     // offset the mass loading in y, not in x), 0.018/0.016 with the truth's λ; pull touch east
-    // 0.171 / 0.164 / 0.187 / 0.186 N (the filter's lag behind the 0.4 N/s ramp dominates it).
-    assert!(air[1] < 0.6 * air_nm[1], "y: {air:?} vs {air_nm:?}");
+    // 0.182 / 0.164 / 0.187 / 0.186 N (the filter's lag behind the 0.4 N/s ramp dominates it).
+    assert!(air[1] < 0.3 * air_nm[1], "y: {air:?} vs {air_nm:?}");
     assert!(air[0] <= air_nm[0] + 0.01, "x: {air:?} vs {air_nm:?}");
     assert!(
         air_t[1] < 0.3 * air_nm[1],
         "y: truth's λ {air_t:?} vs {air_nm:?}"
     );
     let xy = |a: [f64; 3]| a[0].hypot(a[1]);
-    assert!(
-        xy(air_t) < 0.85 * xy(air_0),
-        "x/y: truth's λ {air_t:?} vs neither {air_0:?}"
-    );
+    for (name, a) in [("shipped", air), ("truth's λ", air_t)] {
+        assert!(
+            xy(a) < 0.85 * xy(air_0),
+            "x/y: {name} {a:?} vs neither {air_0:?}"
+        );
+    }
     for t in [touch, touch_t] {
         assert!(
             t[1] <= touch_nm[1] + 0.03 && t.iter().all(|x| *x <= 0.4),

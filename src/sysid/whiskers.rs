@@ -71,6 +71,9 @@ pub struct WhiskerOptions {
     /// Fit the rods' mass coefficient λ_i (else the paper's massless rod, λ = 0).
     pub fit_mass: bool,
     /// The drag model's relative error ε for the weights of the λ fit (see `mass_fit`).
+    /// Default 1: a sample's weight halves at |θ̂| = σ₀ = 2 mrad, so λ comes from the slow
+    /// flight. On the simulated flights (truth 0.90e-3) the guards' λ read 0.62–0.92e-3 with
+    /// it (joystick, heaving and level circles), 0.11–7.3e-3 unweighted.
     pub mass_rel_error: f64,
 }
 
@@ -81,7 +84,7 @@ impl Default for WhiskerOptions {
             decimate: 0.04,
             fit_wash: true,
             fit_mass: true,
-            mass_rel_error: 0.2,
+            mass_rel_error: 1.0,
         }
     }
 }
