@@ -191,7 +191,10 @@ impl MagnetPolarity {
 #[derive(Debug, Clone, Default, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct RotationSpec {
-    /// The sensor's x axis expressed in body FRD.
+    /// The sensor's x axis expressed in body FRD: the direction towards which a tip tilt
+    /// gives `θ_y > 0` (`eq:from_b_to_theta`). The magnetometer chip's own x axis is −x_S: it
+    /// sits under the magnet, which swings opposite to the rod, so it is mounted turned by
+    /// 180° about the rod ([`crate::model::earth_field_chip_ut`]).
     pub x_axis_b: Option<[f64; 3]>,
     /// The sensor's z axis (the rod, base to tip) expressed in body FRD.
     pub z_axis_b: Option<[f64; 3]>,

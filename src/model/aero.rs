@@ -202,7 +202,7 @@ mod tests {
         let w = Vector3::new(0.0, 0.0, 1.0);
         let v_s = airflow_at_whisker_s(&Vector3::zeros(), &w, &r, &Matrix3::identity());
         assert!((v_s - Vector3::new(0.0, -0.36, 0.0)).norm() < 1e-12);
-        // Rod pointing forward, chip x up (the guard-front sensor): body airflow −x (head
+        // Rod pointing forward, x_S up (the guard-front sensor): body airflow −x (head
         // wind) is −z in S.
         let r_bs = Matrix3::from_columns(&[
             Vector3::new(0.0, 0.0, -1.0),
