@@ -332,6 +332,54 @@ pub struct FilterConfig {
     /// absent: the paper's `eq:whisker_measurement`.
     #[serde(default)]
     pub whisker_model: WhiskerModelConfig,
+    /// The wind's fall-off across the airframe as a filter state (issue 7,
+    /// [`WindFalloffConfig`]); absent: off, the wind is uniform (the paper).
+    #[serde(default)]
+    pub wind_falloff: WindFalloffConfig,
+}
+
+/// The wind's fall-off across the airframe (issue 7, beyond the paper's uniform wind): a
+/// scalar filter state k \[1/m²\] with the wind at a body point r (from the CoM)
+/// `v_wind(r) = v_wind (1 − k |r_⊥|²)`, r_⊥ the part of r across the wind
+/// ([`crate::model::wind_falloff_factor`]).
+///
+/// A jet narrower than the airframe (the paper's leaf blowers, "the wind field that they
+/// generate is narrow") is fastest on its axis and falls off across it; to second order
+/// about the axis that is this quadratic profile. The whiskers sit at different distances
+/// from the CoM (the top one ~0.2 m, the guards ~0.4 m), so their disagreement makes k
+/// observable whenever there is wind; in still air k is not seen and does nothing. The
+/// drag is then taken at the wind where the airframe's drag acts
+/// ([`crate::model::AirframeSpread`]): the isotropic drag split between the central body
+/// (at the CoM) and the rotor units (`rotor_unit_share`), the rotor drag at the rotors.
+/// Atmospheric wind is uniform over a drone (k ≈ 0).
+#[derive(Debug, Clone, PartialEq, Deserialize, Serialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WindFalloffConfig {
+    /// Estimate k. Default false (k = 0: uniform wind).
+    pub estimate: bool,
+    /// Initial σ of k (its mean starts at 0) \[1/m²\]. Default 1.
+    pub p0: f64,
+    /// Random-walk density of k \[1/(m² √s)\]. Default 0.1.
+    pub q: f64,
+    /// Wind speed below which k is held, not adapted \[m/s\]
+    /// ([`crate::estimator::WindForceFilter::wind_falloff_adapting`]). Default 1.
+    pub min_wind: f64,
+    /// Fraction of the isotropic drag (`drag.mu1`, `drag.mu2`) that acts at the rotor
+    /// units (motor, propeller, guard, outer arm) rather than at the central body \[-\]:
+    /// their share of the frontal area. Default 0.5.
+    pub rotor_unit_share: f64,
+}
+
+impl Default for WindFalloffConfig {
+    fn default() -> Self {
+        Self {
+            estimate: false,
+            p0: 1.0,
+            q: 0.1,
+            min_wind: 1.0,
+            rotor_unit_share: 0.5,
+        }
+    }
 }
 
 /// Terms of the whisker measurement model beyond the paper's small-angle
@@ -595,6 +643,17 @@ impl Config {
                     );
                 }
             }
+        }
+        let wf = &f.wind_falloff;
+        v.positive("filter.wind_falloff.p0", wf.p0)?;
+        v.non_negative("filter.wind_falloff.q", wf.q)?;
+        v.non_negative("filter.wind_falloff.min_wind", wf.min_wind)?;
+        v.finite("filter.wind_falloff.rotor_unit_share", wf.rotor_unit_share)?;
+        if !(0.0..=1.0).contains(&wf.rotor_unit_share) {
+            return v.fail(
+                "filter.wind_falloff.rotor_unit_share",
+                "must be within [0, 1]",
+            );
         }
         let ts = &f.thrust_scale;
         v.finite("filter.thrust_scale.initial", ts.initial)?;

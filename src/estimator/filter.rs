@@ -10,7 +10,9 @@ use super::state::{
 use super::types::*;
 use super::ut::{sigma_offset, UtWeights};
 use crate::config::{Config, ThrustScaleConfig};
-use crate::model::{ControlInput, DragModel, RigidBody, RotorModel, WhiskerGeometry};
+use crate::model::{
+    AirframeSpread, ControlInput, DragModel, RigidBody, RotorModel, WhiskerGeometry,
+};
 use nalgebra::{SMatrix, SVector, Vector3};
 
 /// Consecutive gated odometry samples after which the kinematic states are re-initialized
@@ -44,26 +46,32 @@ const _: () = assert!(
 
 /// Order of the error-state indices in which P is factorized for the sigma points (see
 /// [`WindForceFilter::sigma_offsets`]): the rotational states, then the states the
-/// measurements and the translational dynamics depend on, then f_touch and the thrust
-/// scale (dynamics only), then p (nothing depends on it).
+/// measurements and the translational dynamics depend on (the wind's fall-off is read by
+/// the whiskers), then f_touch and the thrust scale (dynamics only), then p (nothing
+/// depends on it).
 const SQRT_ORDER: [usize; N_ERR] = {
-    let blocks = [idx::ATT, idx::OMEGA, idx::V, idx::V_WIND, idx::F_TOUCH];
+    let blocks = [
+        idx::ATT,
+        idx::OMEGA,
+        idx::V,
+        idx::V_WIND,
+        idx::WIND_FALLOFF,
+        idx::F_TOUCH,
+        idx::THRUST_SCALE,
+        idx::P,
+    ];
     let mut out = [0; N_ERR];
-    let mut b = 0;
+    let (mut b, mut n) = (0, 0);
     while b < blocks.len() {
         let mut k = 0;
-        while k < 3 {
-            out[3 * b + k] = blocks[b] + k;
+        while k < idx::width(blocks[b]) {
+            out[n] = blocks[b] + k;
+            n += 1;
             k += 1;
         }
         b += 1;
     }
-    out[15] = idx::THRUST_SCALE;
-    let mut k = 0;
-    while k < 3 {
-        out[16 + k] = idx::P + k;
-        k += 1;
-    }
+    assert!(n == N_ERR, "SQRT_ORDER must cover the error state");
     out
 };
 
@@ -180,7 +188,8 @@ impl ThrustScaleMode {
 
 /// The model-based wind, drag and interaction-force filter of the paper.
 ///
-/// State `eq:ukf_state` (19 values, 18-dimensional error state, USQUE attitude), driven by
+/// State `eq:ukf_state` plus the thrust scale and the wind's fall-off (21 values,
+/// 20-dimensional error state, USQUE attitude), driven by
 /// (f_cmd, τ_cmd), fusing odometry, whisker angles and body airflow at arbitrary times.
 /// No heap allocation after construction.
 #[derive(Debug, Clone)]
@@ -192,6 +201,7 @@ pub struct WindForceFilter {
     pub(crate) n_whiskers: usize,
     pub(crate) weights: UtWeights,
     pub(crate) weights9: UtWeights,
+    pub(crate) weights10: UtWeights,
     q_density: ErrorVector,
     pub(crate) p0: ErrorVector,
     pub(crate) r_odometry: SVector<f64, 12>,
@@ -199,6 +209,8 @@ pub struct WindForceFilter {
     pub(crate) r_theta_rel_sq: f64,
     /// `filter.wind_gradient` [1/m].
     pub(crate) wind_gradient: f64,
+    /// `filter.wind_falloff.min_wind` [m/s].
+    falloff_min_wind: f64,
     pub(crate) r_airflow_var: Vector3<f64>,
     pub(crate) thrust_mode: ThrustScaleMode,
     /// Gate thresholds by measurement dimension (index = dimension).
@@ -227,10 +239,13 @@ impl WindForceFilter {
             return Err(EstimatorError::Config("more whiskers than MAX_WHISKERS"));
         }
         let weights = UtWeights::new(N_ERR, f.ut_alpha, f.ut_beta, f.ut_kappa).map_err(|_| {
-            EstimatorError::Config("ut_alpha/ut_kappa give no valid sigma spread for n = 18")
+            EstimatorError::Config("ut_alpha/ut_kappa give no valid sigma spread for n = 20")
         })?;
         let weights9 = UtWeights::new(9, f.ut_alpha, f.ut_beta, f.ut_kappa).map_err(|_| {
             EstimatorError::Config("ut_alpha/ut_kappa give no valid sigma spread for n = 9")
+        })?;
+        let weights10 = UtWeights::new(10, f.ut_alpha, f.ut_beta, f.ut_kappa).map_err(|_| {
+            EstimatorError::Config("ut_alpha/ut_kappa give no valid sigma spread for n = 10")
         })?;
         let mut whiskers = [WhiskerGeometry {
             r_s_b: Vector3::zeros(),
@@ -262,6 +277,7 @@ impl WindForceFilter {
             process: ProcessModel {
                 body: RigidBody::from_config(cfg),
                 drag: DragModel::from_config(cfg),
+                spread: AirframeSpread::from_config(cfg),
             },
             drag: DragModel::from_config(cfg),
             rotors: RotorModel::from_config(cfg)?,
@@ -269,12 +285,14 @@ impl WindForceFilter {
             n_whiskers: cfg.whiskers.len(),
             weights,
             weights9,
+            weights10,
             q_density: process_noise_density(f),
             p0: initial_variance(f),
             r_odometry,
             r_theta_var: f.r_theta.powi(2),
             r_theta_rel_sq: f.r_theta_rel.powi(2),
             wind_gradient: f.wind_gradient,
+            falloff_min_wind: f.wind_falloff.min_wind,
             thrust_mode: ThrustScaleMode::new(&f.thrust_scale),
             r_airflow_var: Vector3::from(f.r_airflow).map(|s| s * s),
             gate,
@@ -308,6 +326,7 @@ impl WindForceFilter {
             f_touch_w: Vector3::zeros(),
             v_wind_w: Vector3::zeros(),
             thrust_scale: self.thrust_mode.initial,
+            wind_falloff: 0.0,
         };
         self.p = Covariance::from_diagonal(&self.p0);
         self.thrust_mode.restart(odom.p_w.z);
@@ -557,6 +576,7 @@ impl WindForceFilter {
             dev.set_row(col, &d.transpose());
         }
         let n_rot = front;
+        let falloff_adapting = self.wind_falloff_adapting();
         let w = &self.weights;
         let mean = sum * w.wi;
         let k_mean = w.wc0 + N_OUTER as f64 * w.wi - 2.0;
@@ -572,7 +592,9 @@ impl WindForceFilter {
                 p[(r, c)] = v;
                 p[(c, r)] = v;
             }
-            if c != idx::THRUST_SCALE || self.thrust_mode.adapting {
+            let held = (c == idx::THRUST_SCALE && !self.thrust_mode.adapting)
+                || (c == idx::WIND_FALLOFF && !falloff_adapting);
+            if !held {
                 p[(c, c)] += self.q_density[c] * dt;
             }
         }
@@ -618,7 +640,7 @@ impl WindForceFilter {
             let col = offsets.column(j);
             if depends
                 .iter()
-                .all(|&b| col[b] == 0.0 && col[b + 1] == 0.0 && col[b + 2] == 0.0)
+                .all(|&b| (b..b + idx::width(b)).all(|i| col[i] == 0.0))
             {
                 continue;
             }
@@ -692,13 +714,17 @@ impl WindForceFilter {
                 p[(c, r)] = v;
             }
         }
-        if !self.thrust_mode.adapting {
-            // Held thrust scale: the Schmidt ("consider") update with a zero gain row for
-            // s — its mean and variance stay, its cross-covariances are updated — which is
-            // the Joseph form at that gain, so P stays positive definite.
-            let s = idx::THRUST_SCALE;
-            dx[s] = 0.0;
-            p[(s, s)] = self.p[(s, s)];
+        // Held thrust scale / wind fall-off: the Schmidt ("consider") update with a zero
+        // gain row for it — its mean and variance stay, its cross-covariances are updated —
+        // which is the Joseph form at that gain, so P stays positive definite.
+        for (s, held) in [
+            (idx::THRUST_SCALE, !self.thrust_mode.adapting),
+            (idx::WIND_FALLOFF, !self.wind_falloff_adapting()),
+        ] {
+            if held {
+                dx[s] = 0.0;
+                p[(s, s)] = self.p[(s, s)];
+            }
         }
         let x = self.x.boxplus(&dx);
         if !x.is_finite() || !all_finite(p.as_slice()) {
@@ -718,6 +744,16 @@ impl WindForceFilter {
     /// Whether the thrust scale is being adapted now (issue 7).
     pub fn thrust_scale_adapting(&self) -> bool {
         self.thrust_mode.adapting
+    }
+
+    /// Whether the wind's fall-off is being adapted now (issue 7): it is estimated
+    /// (`filter.wind_falloff.estimate`) and the wind estimate is at least
+    /// `filter.wind_falloff.min_wind`. In weaker wind the fall-off is barely seen (it scales
+    /// the wind), and what the whiskers' model errors in fast flight leave in the wind
+    /// estimate would be booked as fall-off: k is held (no process noise, no update) and
+    /// adapts again when the wind returns.
+    pub fn wind_falloff_adapting(&self) -> bool {
+        self.process.spread.is_some() && self.x.v_wind_w.norm() >= self.falloff_min_wind
     }
 
     /// Decides whether the thrust scale adapts from now on (called at every odometry
@@ -1042,13 +1078,15 @@ mod wind_gradient_tests {
     use crate::model::relative_airflow_b;
 
     /// A filter converged on 3 s of synthetic hover in `wind_w` (uniform), with
-    /// `filter.wind_gradient = 0` and the small-angle whisker model (the one `angles`
-    /// below and the synthetic generator use: this test is about the noise term only).
+    /// `filter.wind_gradient = 0`, the small-angle whisker model (the one `angles` below
+    /// and the synthetic generator use) and a uniform wind (no fall-off state): this test
+    /// is about the noise term only.
     fn converged(wind_w: Vector3<f64>) -> WindForceFilter {
         let mut cfg =
             Config::from_toml_str(include_str!("../../config/hexarotor.toml"), "h.toml").unwrap();
         cfg.filter.wind_gradient = 0.0;
         cfg.filter.whisker_model.large_deflection = false;
+        cfg.filter.wind_falloff.estimate = false;
         let sc = Scenario {
             wind_w,
             ..Scenario::default()

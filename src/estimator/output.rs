@@ -11,23 +11,30 @@ use super::ut::unscented_transform;
 use crate::model::{relative_airflow_b, DragModel};
 use nalgebra::{Matrix3, SMatrix, SVector, Vector3};
 
+/// The covariance of three 3-vector blocks of the state, then `N − 9` scalars.
 fn sub_covariance<const N: usize>(
     p: &super::state::Covariance,
     blocks: [usize; 3],
-) -> SMatrix<f64, 9, 9> {
-    debug_assert_eq!(N, 9);
-    let mut out = SMatrix::<f64, 9, 9>::zeros();
-    for (bi, &a) in blocks.iter().enumerate() {
-        for (bj, &b) in blocks.iter().enumerate() {
-            out.fixed_view_mut::<3, 3>(3 * bi, 3 * bj)
-                .copy_from(&p.fixed_view::<3, 3>(a, b));
+    scalars: &[usize],
+) -> SMatrix<f64, N, N> {
+    let mut rows = [0usize; N];
+    for (bi, &b) in blocks.iter().enumerate() {
+        for k in 0..3 {
+            rows[3 * bi + k] = b + k;
         }
     }
-    out
+    rows[9..].copy_from_slice(scalars);
+    SMatrix::<f64, N, N>::from_fn(|r, c| p[(rows[r], rows[c])])
 }
 
-fn v3(x: &SVector<f64, 9>, k: usize) -> Vector3<f64> {
+fn v3<const N: usize>(x: &SVector<f64, N>, k: usize) -> Vector3<f64> {
     Vector3::new(x[3 * k], x[3 * k + 1], x[3 * k + 2])
+}
+
+/// (f_drag, f_drag + f_touch) as one 6-vector.
+fn forces6(fd: Vector3<f64>, f_touch: Vector3<f64>) -> SVector<f64, 6> {
+    let fe = fd + f_touch;
+    SVector::<f64, 6>::new(fd.x, fd.y, fd.z, fe.x, fe.y, fe.z)
 }
 
 impl WindForceFilter {
@@ -55,7 +62,7 @@ impl WindForceFilter {
         if status == FilterStatus::Running {
             // v_inf_b over (δp, v, v_wind).
             let q = x.q_wb;
-            let p9 = sub_covariance::<9>(p, [idx::ATT, idx::V, idx::V_WIND]);
+            let p9 = sub_covariance::<9>(p, [idx::ATT, idx::V, idx::V_WIND], &[]);
             let mut m9 = SVector::<f64, 9>::zeros();
             m9.fixed_rows_mut::<3>(3).copy_from(&x.v_w);
             m9.fixed_rows_mut::<3>(6).copy_from(&x.v_wind_w);
@@ -63,36 +70,53 @@ impl WindForceFilter {
                 let qs = q * super::attitude::grp_to_quat(&v3(s, 0));
                 relative_airflow_b(&qs, &v3(s, 2), &v3(s, 1))
             });
-            // f_drag and f_drag + f_touch over (v, f_touch, v_wind). The rotor drag's
-            // thrust is the held f_cmd times the mean thrust scale and its rotor axis the
-            // mean attitude's body z: the attitude's σ (~mrad) moves the in-plane
-            // projection by a negligible amount, the scale's σ (~1 %) the rotor drag by 1 %.
+            // f_drag and f_drag + f_touch over (v, f_touch, v_wind), and the wind's
+            // fall-off when it is estimated. The rotor drag's thrust is the held f_cmd
+            // times the mean thrust scale and its rotor axis the mean attitude's body z:
+            // the attitude's σ (~mrad) moves the in-plane projection by a negligible
+            // amount, the scale's σ (~1 %) the rotor drag by 1 %.
             let drag: DragModel = self.drag;
             let z_b_w = q * Vector3::z();
             let thrust = self.held_control().f_cmd * x.thrust_scale;
-            let p9f = sub_covariance::<9>(p, [idx::V, idx::F_TOUCH, idx::V_WIND]);
-            let mut m9f = SVector::<f64, 9>::zeros();
-            m9f.fixed_rows_mut::<3>(0).copy_from(&x.v_w);
-            m9f.fixed_rows_mut::<3>(3).copy_from(&x.f_touch_w);
-            m9f.fixed_rows_mut::<3>(6).copy_from(&x.v_wind_w);
-            let forces = unscented_transform(&m9f, &p9f, &self.weights9, |s| {
-                let fd = drag.total_force_w(&v3(s, 2), &v3(s, 0), &z_b_w, thrust);
-                let fe = fd + v3(s, 1);
-                SVector::<f64, 6>::new(fd.x, fd.y, fd.z, fe.x, fe.y, fe.z)
-            });
+            let blocks = [idx::V, idx::F_TOUCH, idx::V_WIND];
+            let mut m10 = SVector::<f64, 10>::zeros();
+            m10.fixed_rows_mut::<3>(0).copy_from(&x.v_w);
+            m10.fixed_rows_mut::<3>(3).copy_from(&x.f_touch_w);
+            m10.fixed_rows_mut::<3>(6).copy_from(&x.v_wind_w);
+            m10[9] = x.wind_falloff;
+            let forces = match &self.process.spread {
+                None => {
+                    let p9f = sub_covariance::<9>(p, blocks, &[]);
+                    let m9f = m10.fixed_rows::<9>(0).into_owned();
+                    unscented_transform(&m9f, &p9f, &self.weights9, |s| {
+                        let fd = drag.total_force_w(&v3(s, 2), &v3(s, 0), &z_b_w, thrust);
+                        forces6(fd, v3(s, 1))
+                    })
+                    .map(|r| (r.mean, r.cov))
+                }
+                Some(sp) => {
+                    let p10 = sub_covariance::<10>(p, blocks, &[idx::WIND_FALLOFF]);
+                    unscented_transform(&m10, &p10, &self.weights10, |s| {
+                        let (wind, v) = (v3(s, 2), v3(s, 0));
+                        let fd = drag.total_force_in_falloff_w(&wind, &v, &z_b_w, thrust, s[9], sp);
+                        forces6(fd, v3(s, 1))
+                    })
+                    .map(|r| (r.mean, r.cov))
+                }
+            };
             match (air, forces) {
-                (Ok(a), Ok(f)) => {
+                (Ok(a), Ok((f_mean, f_cov))) => {
                     v_air = Estimated3 {
                         mean: a.mean,
                         cov: a.cov,
                     };
                     f_drag = Estimated3 {
-                        mean: f.mean.fixed_rows::<3>(0).into_owned(),
-                        cov: f.cov.fixed_view::<3, 3>(0, 0).into_owned(),
+                        mean: f_mean.fixed_rows::<3>(0).into_owned(),
+                        cov: f_cov.fixed_view::<3, 3>(0, 0).into_owned(),
                     };
                     f_ext = Estimated3 {
-                        mean: f.mean.fixed_rows::<3>(3).into_owned(),
-                        cov: f.cov.fixed_view::<3, 3>(3, 3).into_owned(),
+                        mean: f_mean.fixed_rows::<3>(3).into_owned(),
+                        cov: f_cov.fixed_view::<3, 3>(3, 3).into_owned(),
                     };
                 }
                 _ => status = FilterStatus::Diverged,
@@ -117,6 +141,10 @@ impl WindForceFilter {
             thrust_scale: (
                 x.thrust_scale,
                 p[(idx::THRUST_SCALE, idx::THRUST_SCALE)].max(0.0).sqrt(),
+            ),
+            wind_falloff: (
+                x.wind_falloff,
+                p[(idx::WIND_FALLOFF, idx::WIND_FALLOFF)].max(0.0).sqrt(),
             ),
         }
     }

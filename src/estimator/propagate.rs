@@ -20,7 +20,7 @@
 
 use super::attitude::exp_rotation_vector;
 use super::state::State;
-use crate::model::{ControlInput, DragModel, RigidBody};
+use crate::model::{AirframeSpread, ControlInput, DragModel, RigidBody};
 use nalgebra::{UnitQuaternion, Vector3};
 
 /// Longest integration sub-step \[µs\].
@@ -31,8 +31,11 @@ pub const MAX_SUBSTEP_US: u64 = 20_000;
 pub struct ProcessModel {
     /// Mass, inertia, gravity.
     pub body: RigidBody,
-    /// Isotropic drag.
+    /// Isotropic and rotor drag.
     pub drag: DragModel,
+    /// Where the drag acts, with the wind's fall-off estimated
+    /// (`filter.wind_falloff`; `None`: uniform wind, the paper).
+    pub spread: Option<AirframeSpread>,
 }
 
 /// The rotational part of one RK4 step: it depends only on (q, ω, τ), so sigma points
@@ -109,6 +112,7 @@ impl ProcessModel {
             f_touch_w: x.f_touch_w,
             v_wind_w: x.v_wind_w,
             thrust_scale: x.thrust_scale,
+            wind_falloff: x.wind_falloff,
         }
     }
 
@@ -127,7 +131,16 @@ impl ProcessModel {
         // Everything but the drag is known at each stage.
         let base = |k: usize| (x.f_touch_w - rot.z_w[k] * f_cmd) * inv_m + g;
         let acc = |k: usize, v: &Vector3<f64>| {
-            base(k) + self.drag.total_force_w(&x.v_wind_w, v, &rot.z_w[k], f_cmd) * inv_m
+            let z = &rot.z_w[k];
+            let drag = match &self.spread {
+                None => self.drag.total_force_w(&x.v_wind_w, v, z, f_cmd),
+                Some(sp) => {
+                    let fall = x.wind_falloff;
+                    self.drag
+                        .total_force_in_falloff_w(&x.v_wind_w, v, z, f_cmd, fall, sp)
+                }
+            };
+            base(k) + drag * inv_m
         };
         let v0 = x.v_w;
         let kv1 = acc(0, &v0);
@@ -191,6 +204,7 @@ impl ProcessModel {
                         && x.f_touch_w == center.f_touch_w
                         && x.v_wind_w == center.v_wind_w
                         && x.thrust_scale == center.thrust_scale
+                        && x.wind_falloff == center.wind_falloff
                     {
                         *x = State {
                             p_w: x.p_w + dp0,
@@ -225,6 +239,7 @@ mod tests {
         ProcessModel {
             body: RigidBody::from_config(&cfg),
             drag: DragModel::from_config(&cfg),
+            spread: None,
         }
     }
 
@@ -237,6 +252,7 @@ mod tests {
             f_touch_w: Vector3::new(3.0, 1.0, 0.0),
             v_wind_w: Vector3::new(-2.0, 1.0, 0.3),
             thrust_scale: 0.95,
+            wind_falloff: 0.0,
         }
     }
 
@@ -359,10 +375,13 @@ mod tests {
         fourth.p_w.y -= 0.7; // shares the rotation and the increments
         let mut fifth = x;
         fifth.thrust_scale = 1.05; // shares the rotation, not the increments
-        let mut set = [x, other, third, fourth, fifth];
+        let mut sixth = x;
+        sixth.wind_falloff = 0.7; // keeps its own fall-off
+        let mut set = [x, other, third, fourth, fifth, sixth];
         m.propagate_set(&mut set, &u, 30_000);
         assert_ne!(set[4].v_w, set[0].v_w);
-        for (a, b) in set.iter().zip([x, other, third, fourth, fifth]) {
+        assert_eq!(set[5].wind_falloff, 0.7);
+        for (a, b) in set.iter().zip([x, other, third, fourth, fifth, sixth]) {
             assert_eq!(*a, m.propagate(&b, &u, 30_000));
         }
     }

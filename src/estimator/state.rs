@@ -1,11 +1,12 @@
 //! The filter state of `eq:ukf_state` and its error-state layout — the ONE place that
 //! defines which index is what.
 //!
-//! Nominal state (20 values): `p_w`, `q_wb` (unit quaternion, 4), `v_w`, `omega_b`,
+//! Nominal state (21 values): `p_w`, `q_wb` (unit quaternion, 4), `v_w`, `omega_b`,
 //! `f_touch_w`, `v_wind_w` (`eq:ukf_state`) and, beyond the paper (issue 7), the thrust
-//! scale `thrust_scale` (real thrust = s × the configured rotor curve). Error state (19
-//! values): the same with the attitude replaced by the 3-parameter GRP error `δp` on the
-//! body side (see [`super::attitude`]).
+//! scale `thrust_scale` (real thrust = s × the configured rotor curve) and the wind's
+//! fall-off across the airframe `wind_falloff` ([`crate::model::wind_falloff_factor`]).
+//! Error state (20 values): the same with the attitude replaced by the 3-parameter GRP
+//! error `δp` on the body side (see [`super::attitude`]).
 //!
 //! To add a state: add a field to [`State`], an index range in [`idx`], grow [`N_ERR`],
 //! extend [`State::boxplus`] / [`State::boxminus`], and give it a process-noise density and
@@ -17,11 +18,11 @@ use crate::config::FilterConfig;
 use nalgebra::{SMatrix, SVector, UnitQuaternion, Vector3};
 
 /// Dimension of the error state.
-pub const N_ERR: usize = 19;
+pub const N_ERR: usize = 20;
 /// Number of sigma points of the error state, 2 N_ERR + 1.
 pub const N_SIGMA: usize = 2 * N_ERR + 1;
 /// Number of values of the nominal state (the quaternion has 4).
-pub const N_NOMINAL: usize = 20;
+pub const N_NOMINAL: usize = 21;
 
 /// Start index of each 3-vector block (and of the scalar thrust scale) in the error state.
 ///
@@ -45,6 +46,18 @@ pub mod idx {
     pub const V_WIND: usize = 15;
     /// Thrust scale `s` \[-\] (a scalar, issue 7).
     pub const THRUST_SCALE: usize = 18;
+    /// The wind's fall-off across the airframe `k` \[1/m²\] (a scalar, issue 7).
+    pub const WIND_FALLOFF: usize = 19;
+
+    /// Width of the block that starts at `start`: 1 for the scalars, 3 otherwise.
+    #[inline]
+    pub const fn width(start: usize) -> usize {
+        if start >= THRUST_SCALE {
+            1
+        } else {
+            3
+        }
+    }
 }
 
 /// Error-state vector.
@@ -69,6 +82,10 @@ pub struct State {
     pub v_wind_w: Vector3<f64>,
     /// Thrust scale s \[-\]: the real collective thrust is `s · f_cmd` (issue 7).
     pub thrust_scale: f64,
+    /// The wind's fall-off across the airframe k \[1/m²\]: the wind at body point r is
+    /// `v_wind_w (1 − k |r_⊥|²)` (issue 7, [`crate::model::wind_falloff_factor`]); 0 is the
+    /// paper's uniform wind.
+    pub wind_falloff: f64,
 }
 
 impl Default for State {
@@ -81,6 +98,7 @@ impl Default for State {
             f_touch_w: Vector3::zeros(),
             v_wind_w: Vector3::zeros(),
             thrust_scale: 1.0,
+            wind_falloff: 0.0,
         }
     }
 }
@@ -102,6 +120,7 @@ impl State {
             f_touch_w: self.f_touch_w + block(dx, idx::F_TOUCH),
             v_wind_w: self.v_wind_w + block(dx, idx::V_WIND),
             thrust_scale: self.thrust_scale + dx[idx::THRUST_SCALE],
+            wind_falloff: self.wind_falloff + dx[idx::WIND_FALLOFF],
         }
     }
 
@@ -124,6 +143,7 @@ impl State {
             dx[i + 2] = v.z;
         }
         dx[idx::THRUST_SCALE] = self.thrust_scale - other.thrust_scale;
+        dx[idx::WIND_FALLOFF] = self.wind_falloff - other.wind_falloff;
         ErrorVector::from(dx)
     }
 
@@ -140,10 +160,12 @@ impl State {
         .all(|v| v.iter().all(|x| x.is_finite()))
             && self.q_wb.coords.iter().all(|x| x.is_finite())
             && self.thrust_scale.is_finite()
+            && self.wind_falloff.is_finite()
     }
 
-    /// The 20 nominal values in the order of `eq:ukf_state`
-    /// (p, q as w x y z, v, ω, f_touch, v_wind), then the thrust scale.
+    /// The 21 nominal values in the order of `eq:ukf_state`
+    /// (p, q as w x y z, v, ω, f_touch, v_wind), then the thrust scale and the wind's
+    /// fall-off.
     pub fn to_vector(&self) -> SVector<f64, N_NOMINAL> {
         let q = self.q_wb.quaternion();
         let mut out = SVector::<f64, N_NOMINAL>::zeros();
@@ -157,6 +179,7 @@ impl State {
         out.fixed_rows_mut::<3>(13).copy_from(&self.f_touch_w);
         out.fixed_rows_mut::<3>(16).copy_from(&self.v_wind_w);
         out[19] = self.thrust_scale;
+        out[20] = self.wind_falloff;
         out
     }
 }
@@ -180,6 +203,9 @@ pub fn process_noise_density(f: &FilterConfig) -> ErrorVector {
         }
     }
     q[idx::THRUST_SCALE] = f.thrust_scale.q.powi(2);
+    if f.wind_falloff.estimate {
+        q[idx::WIND_FALLOFF] = f.wind_falloff.q.powi(2);
+    }
     q
 }
 
@@ -207,6 +233,13 @@ pub fn initial_variance(f: &FilterConfig) -> ErrorVector {
         }
     }
     p[idx::THRUST_SCALE] = FIXED_THRUST_SCALE_SIGMA * FIXED_THRUST_SCALE_SIGMA;
+    // Not estimated: k = 0 is used by no model (the wind is uniform) and keeps this
+    // negligible variance, so the sizes stay static.
+    p[idx::WIND_FALLOFF] = if f.wind_falloff.estimate {
+        f.wind_falloff.p0.powi(2)
+    } else {
+        FIXED_THRUST_SCALE_SIGMA * FIXED_THRUST_SCALE_SIGMA
+    };
     p
 }
 
@@ -224,6 +257,7 @@ mod tests {
             f_touch_w: Vector3::new(4.0, 0.0, -1.0),
             v_wind_w: Vector3::new(3.0, 1.0, 0.0),
             thrust_scale: 0.93,
+            wind_falloff: 1.2,
         };
         let dx = ErrorVector::from_fn(|i, _| {
             0.01 * (i as f64 + 1.0) * if i % 2 == 0 { 1.0 } else { -1.0 }
@@ -236,11 +270,12 @@ mod tests {
         big[idx::ATT] = 2.5;
         big[idx::ATT + 2] = -1.0;
         assert!((x.boxplus(&big).boxminus(&x) - big).norm() < 1e-12);
-        // The 19-value layout.
+        // The 21-value layout.
         let v = x.to_vector();
         assert_eq!(v[3], x.q_wb.w);
         assert_eq!(v[16], 3.0);
         assert_eq!(v[19], 0.93);
+        assert_eq!(v[20], 1.2);
     }
 
     #[test]
@@ -259,8 +294,10 @@ mod tests {
                 seen[s + k] = true;
             }
         }
-        assert!(!seen[idx::THRUST_SCALE]);
-        seen[idx::THRUST_SCALE] = true;
+        for s in [idx::THRUST_SCALE, idx::WIND_FALLOFF] {
+            assert!(!seen[s]);
+            seen[s] = true;
+        }
         assert!(seen.iter().all(|&b| b));
     }
 }

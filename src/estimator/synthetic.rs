@@ -246,10 +246,15 @@ impl SyntheticRun {
             thrust_scale: scenario
                 .truth_thrust_scale
                 .unwrap_or(f.thrust_scale.initial),
+            wind_falloff: 0.0,
         };
         let mut run = Self {
             scenario,
-            process: ProcessModel { body, drag },
+            process: ProcessModel {
+                body,
+                drag,
+                spread: None,
+            },
             drag,
             body,
             whiskers,

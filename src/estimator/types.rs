@@ -169,6 +169,9 @@ pub struct Estimate {
     pub omega_b: Vector3<f64>,
     /// Thrust scale s (real thrust = s × the configured rotor curve, issue 7) and its σ.
     pub thrust_scale: (f64, f64),
+    /// The wind's fall-off across the airframe and its σ, (k, σ_k) \[1/m²\] (issue 7,
+    /// `filter.wind_falloff`; (0, ~0) when not estimated).
+    pub wind_falloff: (f64, f64),
 }
 
 /// Errors of the estimator.

@@ -10,7 +10,7 @@
 use super::filter::{Source, WindForceFilter, WHISKER_REJECTIONS_BEFORE_RESET};
 use super::state::idx;
 use super::types::{EstimatorError, UpdateOutcome, WhiskerAngles, MAX_WHISKERS};
-use crate::model::relative_airflow_b;
+use crate::model::{airflow_in_falloff_b, relative_airflow_b};
 use nalgebra::SVector;
 
 impl WindForceFilter {
@@ -117,13 +117,22 @@ impl WindForceFilter {
         let mut sel = [0usize; MAX_WHISKERS];
         sel[..slots.len()].copy_from_slice(slots);
         let n = slots.len();
-        // θ depends on the attitude, v, ω and the wind (not on p or f_touch).
-        let depends = [idx::ATT, idx::OMEGA, idx::V, idx::V_WIND];
-        self.ut_update::<M>(Source::Whiskers, &z, &r, 2 * n, &depends, move |x| {
+        // θ depends on the attitude, v, ω, the wind and its fall-off (not on p or f_touch).
+        let falloff = self.process.spread.is_some();
+        let depends = [idx::ATT, idx::OMEGA, idx::V, idx::V_WIND, idx::WIND_FALLOFF];
+        let depends = &depends[..if falloff { 5 } else { 4 }];
+        self.ut_update::<M>(Source::Whiskers, &z, &r, 2 * n, depends, move |x| {
             let v_inf_b = relative_airflow_b(&x.q_wb, &x.v_wind_w, &x.v_w);
+            let (v_wind_b, fall) = if falloff {
+                (x.q_wb.inverse_transform_vector(&x.v_wind_w), x.wind_falloff)
+            } else {
+                (nalgebra::Vector3::zeros(), 0.0)
+            };
             let mut out = SVector::<f64, M>::zeros();
             for (j, &i) in sel[..n].iter().enumerate() {
-                let th = geo[i].deflection_in_wash(&v_inf_b, &x.omega_b, per_rotor);
+                // The wind where the fins are (`filter.wind_falloff`; uniform: v_inf_b).
+                let v_inf_i = airflow_in_falloff_b(&v_inf_b, &v_wind_b, fall, &geo[i].r_air_b);
+                let th = geo[i].deflection_in_wash(&v_inf_i, &x.omega_b, per_rotor);
                 out[2 * j] = th.x;
                 out[2 * j + 1] = th.y;
             }

@@ -108,6 +108,132 @@ impl DragModel {
     }
 }
 
+/// The wind's fall-off factor at a body point (issue 7, beyond the paper's uniform wind,
+/// extending `eq:relative_airflow` and `eq:rel_airflow_whisker_in_whisker_frame`): the wind
+/// at `r_b` (from the CoM, body FRD) is `v_wind (1 − k |r_⊥|²)`, with
+/// `|r_⊥|² = |r|² − (r · ŵ)²` the squared distance across the wind (`w_hat_b` the wind's
+/// unit direction in body axes). Clamped at 0 (no reversed wind), unbounded above for
+/// k < 0 (a wind that grows away from the CoM).
+///
+/// A jet of Gaussian profile `exp(−ln 2 ρ²/b²)` has `k = ln 2 / b²` to second order on its
+/// axis: 1.9 /m² for a half-width b = 0.6 m (a leaf blower 6 m away).
+#[inline]
+pub fn wind_falloff_factor(k: f64, r_b: &Vector3<f64>, w_hat_b: &Vector3<f64>) -> f64 {
+    let along = r_b.dot(w_hat_b);
+    (1.0 - k * (r_b.norm_squared() - along * along)).max(0.0)
+}
+
+/// Relative airflow at the body point `r_b` (body FRD) in a wind that falls off across the
+/// airframe (issue 7; `eq:rel_airflow_in_body` with the wind of [`wind_falloff_factor`]):
+/// `v_inf_b − (1 − f) v_wind_b`, with `v_inf_b` the CoM's relative airflow, `v_wind_b` the
+/// CoM's wind in body axes and `f` the fall-off factor at `r_b`. The rotation's part
+/// (`eq:rel_airflow_whisker_in_whisker_frame`) comes on top.
+#[inline]
+pub fn airflow_in_falloff_b(
+    v_inf_b: &Vector3<f64>,
+    v_wind_b: &Vector3<f64>,
+    k: f64,
+    r_b: &Vector3<f64>,
+) -> Vector3<f64> {
+    let speed = v_wind_b.norm();
+    if k == 0.0 || speed == 0.0 {
+        return *v_inf_b;
+    }
+    v_inf_b - v_wind_b * (1.0 - wind_falloff_factor(k, r_b, &(v_wind_b / speed)))
+}
+
+/// Where the airframe's drag acts, for the wind's fall-off ([`wind_falloff_factor`]): the
+/// drag-weighted second moments of the parts' positions about the CoM, split into the part
+/// in the rotor plane and the part along the rotor axis.
+///
+/// The isotropic drag `eq:drag_force` is split between the central body (at the CoM, no
+/// fall-off) and the n rotor units (`share` of it, `share/n` at each rotor); the rotor drag
+/// acts at the rotors. For a part set with second moment `M = Σ w_j r_j r_jᵀ`, the
+/// drag-weighted squared distance across a wind along ŵ is `tr M − ŵᵀ M ŵ`; with M
+/// axially symmetric about the rotor axis z (`M = m_p (I − z zᵀ) + m_z z zᵀ`, exact for
+/// every rotor layout with equal spacing: quad, hexa, octo) that is
+/// `m_p (1 + (ŵ·z)²) + m_z (1 − (ŵ·z)²)` and needs only the body z axis.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct AirframeSpread {
+    /// Isotropic drag: in-plane and axial second moments (m_p, m_z) \[m²\].
+    pub iso: (f64, f64),
+    /// Rotor drag: (m_p, m_z) of the rotor positions \[m²\].
+    pub rotor: (f64, f64),
+}
+
+impl AirframeSpread {
+    /// The spread of a configuration's airframe when the filter estimates the wind's
+    /// fall-off (`filter.wind_falloff.estimate`), else `None` (uniform wind).
+    pub fn from_config(cfg: &Config) -> Option<Self> {
+        let wf = &cfg.filter.wind_falloff;
+        wf.estimate.then(|| {
+            let mut r = [Vector3::zeros(); crate::model::MAX_ROTORS];
+            let n = cfg.rotors.len().min(r.len());
+            for (slot, rotor) in r.iter_mut().zip(&cfg.rotors) {
+                *slot = Vector3::from(rotor.position_b);
+            }
+            Self::new(&r[..n], wf.rotor_unit_share)
+        })
+    }
+
+    /// From the rotor positions (body FRD) and the rotor units' share of the isotropic
+    /// drag.
+    pub fn new(rotor_positions_b: &[Vector3<f64>], share: f64) -> Self {
+        let n = rotor_positions_b.len().max(1) as f64;
+        let (mut m_p, mut m_z) = (0.0, 0.0);
+        for r in rotor_positions_b {
+            m_p += 0.5 * (r.x * r.x + r.y * r.y) / n;
+            m_z += r.z * r.z / n;
+        }
+        Self {
+            iso: (share * m_p, share * m_z),
+            rotor: (m_p, m_z),
+        }
+    }
+
+    /// Drag-weighted squared distance across the wind for moments `m` and
+    /// `c = ŵ · z` (the wind direction against the rotor axis).
+    #[inline]
+    fn across(m: (f64, f64), c: f64) -> f64 {
+        let c2 = c * c;
+        m.0 * (1.0 + c2) + m.1 * (1.0 - c2)
+    }
+}
+
+impl DragModel {
+    /// [`Self::total_force_w`] in a wind that falls off across the airframe
+    /// ([`wind_falloff_factor`] with fall-off `k`): the isotropic drag at the wind scaled by
+    /// `1 − k ρ²_iso`, the rotor drag at `1 − k ρ²_rotor`, the drag-weighted squared
+    /// distances across the wind of [`AirframeSpread`] (first order in the spread: the
+    /// parts' drags are summed as one drag at their weighted mean wind). `k = 0` is
+    /// [`Self::total_force_w`] exactly.
+    #[inline]
+    pub fn total_force_in_falloff_w(
+        &self,
+        v_wind_w: &Vector3<f64>,
+        v_w: &Vector3<f64>,
+        z_b_w: &Vector3<f64>,
+        thrust: f64,
+        k: f64,
+        spread: &AirframeSpread,
+    ) -> Vector3<f64> {
+        let speed = v_wind_w.norm();
+        if k == 0.0 || speed == 0.0 {
+            return self.total_force_w(v_wind_w, v_w, z_b_w, thrust);
+        }
+        let c = z_b_w.dot(v_wind_w) / speed;
+        let scale = |m| (1.0 - k * AirframeSpread::across(m, c)).max(0.0);
+        let v_inf_iso = v_wind_w * scale(spread.iso) - v_w;
+        let f = drag_force_w(&v_inf_iso, self.mu1, self.mu2);
+        if self.k_rd == 0.0 {
+            f
+        } else {
+            let v_inf_rot = v_wind_w * scale(spread.rotor) - v_w;
+            f + rotor_drag_w(&v_inf_rot, z_b_w, thrust, self.k_rd)
+        }
+    }
+}
+
 /// Relative airflow at a whisker, in its sensor frame S,
 /// `eq:rel_airflow_whisker_in_whisker_frame`:
 /// `v_inf_s = R_B^Sᵀ (v_inf_b − ω_b × r_s_b)`.
@@ -192,6 +318,84 @@ mod tests {
         let v_w = Vector3::new(2.0, 0.0, 0.0);
         let v_b = relative_airflow_b(&q, &Vector3::zeros(), &v_w);
         assert!((v_b - Vector3::new(0.0, 2.0, 0.0)).norm() < 1e-12, "{v_b}");
+    }
+
+    #[test]
+    fn falloff_factor_is_quadratic_across_the_wind_only() {
+        let w = Vector3::new(1.0, 0.0, 0.0);
+        // Along the wind: no fall-off; across it: 1 − k ρ².
+        assert_eq!(
+            wind_falloff_factor(2.0, &Vector3::new(0.4, 0.0, 0.0), &w),
+            1.0
+        );
+        let f = wind_falloff_factor(2.0, &Vector3::new(0.4, 0.3, 0.0), &w);
+        assert!((f - (1.0 - 2.0 * 0.09)).abs() < 1e-15, "{f}");
+        let f = wind_falloff_factor(2.0, &Vector3::new(0.0, 0.2, -0.1), &w);
+        assert!((f - (1.0 - 2.0 * 0.05)).abs() < 1e-15, "{f}");
+        // Never reversed; more wind away from the CoM for k < 0.
+        assert_eq!(
+            wind_falloff_factor(50.0, &Vector3::new(0.0, 0.5, 0.0), &w),
+            0.0
+        );
+        assert!(wind_falloff_factor(-1.0, &Vector3::new(0.0, 0.5, 0.0), &w) > 1.0);
+        // A Gaussian jet exp(−ln2 ρ²/b²) with b = 0.6 m: k = ln2/b² matches it to 0.3 % at
+        // 0.3 m from the axis.
+        let k = std::f64::consts::LN_2 / 0.36;
+        let f = wind_falloff_factor(k, &Vector3::new(0.0, 0.3, 0.0), &w);
+        let gauss = (-std::f64::consts::LN_2 * 0.09 / 0.36).exp();
+        assert!((f / gauss - 1.0).abs() < 0.02, "{f} vs {gauss}");
+    }
+
+    #[test]
+    fn airframe_spread_equals_the_sum_over_the_parts() {
+        // Six rotors on 0.25 m arms, 0.03 m above the CoM (−z in FRD); half the isotropic
+        // drag at the rotor units.
+        let rotors: Vec<Vector3<f64>> = (0..6)
+            .map(|j| {
+                let a = std::f64::consts::FRAC_PI_3 * f64::from(j) + 0.3;
+                Vector3::new(0.25 * a.cos(), 0.25 * a.sin(), -0.03)
+            })
+            .collect();
+        let sp = AirframeSpread::new(&rotors, 0.5);
+        // Any wind direction against any body z: the closed form equals Σ w_j |r_j⊥|².
+        let q = UnitQuaternion::from_euler_angles(0.3, -0.2, 1.1);
+        let z = q * Vector3::z();
+        for w in [
+            Vector3::new(1.0, 0.0, 0.0),
+            Vector3::new(0.3, -0.8, 0.5).normalize(),
+            Vector3::new(0.0, 0.0, 1.0),
+        ] {
+            let w_b = q.inverse_transform_vector(&w);
+            let sum: f64 = rotors
+                .iter()
+                .map(|r| (1.0 - wind_falloff_factor(1.0, r, &w_b)) / 6.0)
+                .sum();
+            let c = z.dot(&w);
+            assert!((AirframeSpread::across(sp.rotor, c) - sum).abs() < 1e-15);
+            assert!((AirframeSpread::across(sp.iso, c) - 0.5 * sum).abs() < 1e-15);
+        }
+        // The drag: k = 0 is the uniform model exactly; k > 0 lowers it as the parts' mean
+        // wind: isotropic drag at 3.6 · (1 − k · 0.5 · 0.25²/2) for a level wind.
+        let dm = DragModel {
+            mu1: 0.2,
+            mu2: 0.07,
+            k_rd: 0.0,
+        };
+        let (wind, v0, zz) = (Vector3::new(3.6, 0.0, 0.0), Vector3::zeros(), Vector3::z());
+        assert_eq!(
+            dm.total_force_in_falloff_w(&wind, &v0, &zz, 12.0, 0.0, &sp),
+            dm.total_force_w(&wind, &v0, &zz, 12.0)
+        );
+        let f = dm.total_force_in_falloff_w(&wind, &v0, &zz, 12.0, 1.5, &sp);
+        let v_eff = 3.6 * (1.0 - 1.5 * 0.5 * 0.0625 / 2.0 * (1.0 + 0.0) - 1.5 * 0.5 * 0.0009);
+        let expect = drag_force_w(&Vector3::new(v_eff, 0.0, 0.0), 0.2, 0.07);
+        assert!((f - expect).norm() < 1e-12, "{f} vs {expect}");
+        // The vehicle's own motion is not scaled: in still air the fall-off does nothing.
+        let v = Vector3::new(-2.0, 1.0, 0.0);
+        assert_eq!(
+            dm.total_force_in_falloff_w(&Vector3::zeros(), &v, &zz, 12.0, 1.5, &sp),
+            dm.total_force_w(&Vector3::zeros(), &v, &zz, 12.0)
+        );
     }
 
     #[test]

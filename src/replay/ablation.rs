@@ -81,6 +81,7 @@ pub fn variant_config(cfg: &Config, variant: &str) -> Option<Config> {
     if variant != "all-on" {
         c.filter.r_theta_rel = 0.0;
         c.filter.wind_gradient = 0.0;
+        c.filter.wind_falloff.estimate = false;
     }
     Some(c)
 }
@@ -345,6 +346,8 @@ mod tests {
         assert!(paper.whiskers.iter().all(|w| w.wash_coeff == 0.0));
         assert_eq!(paper.filter.r_theta_rel, 0.0);
         assert_eq!(paper.filter.wind_gradient, 0.0);
+        assert!(!paper.filter.wind_falloff.estimate);
+        assert!(full.filter.wind_falloff.estimate);
         assert!(full.filter.wind_gradient > 0.0);
         assert_eq!(
             variant_config(&full, "all-on")

@@ -284,6 +284,11 @@ pub fn write_csv(run: &ReplayRun, path: &Path) -> Result<(), ReplayError> {
         header.extend(axes(n));
         header.extend(axes(n).map(|a| format!("{a}_var")));
     }
+    // The scalar states beyond the paper (issue 7): mean and σ.
+    for n in ["thrust_scale", "wind_falloff"] {
+        header.push(n.to_string());
+        header.push(format!("{n}_sigma"));
+    }
     // Simulator truth (WHISKER_SIM_TRUTH) interpolated to the estimate time; the columns
     // exist only when the recording has truth, and are empty outside its span.
     let truth_names = ["v_wind_w", "v_air_b", "f_drag_w", "f_touch_w"];
@@ -310,6 +315,10 @@ pub fn write_csv(run: &ReplayRun, path: &Path) -> Result<(), ReplayError> {
         ] {
             row.extend(q.mean.iter().map(|x| x.to_string()));
             row.extend(q.cov.diagonal().iter().map(|x| x.to_string()));
+        }
+        for (m, s) in [e.thrust_scale, e.wind_falloff] {
+            row.push(m.to_string());
+            row.push(s.to_string());
         }
         if with_truth {
             match truth_around(&run.truth, r.t_us) {
