@@ -1082,11 +1082,16 @@ mod wind_gradient_tests {
     /// and the synthetic generator use) and a uniform wind (no fall-off state): this test
     /// is about the noise term only.
     fn converged(wind_w: Vector3<f64>) -> WindForceFilter {
+        converged_with(wind_w, false)
+    }
+
+    /// [`converged`] with the wind's fall-off state on or off.
+    fn converged_with(wind_w: Vector3<f64>, falloff: bool) -> WindForceFilter {
         let mut cfg =
             Config::from_toml_str(include_str!("../../config/hexarotor.toml"), "h.toml").unwrap();
         cfg.filter.wind_gradient = 0.0;
         cfg.filter.whisker_model.large_deflection = false;
-        cfg.filter.wind_falloff.estimate = false;
+        cfg.filter.wind_falloff.estimate = falloff;
         let sc = Scenario {
             wind_w,
             ..Scenario::default()
@@ -1145,5 +1150,74 @@ mod wind_gradient_tests {
         s1.update_whiskers(t, &a).unwrap();
         assert_eq!(s0.x.v_wind_w, s1.x.v_wind_w);
         assert_eq!(s0.p, s1.p);
+    }
+
+    /// The part of sensor i's fins' position across the wind, squared \[m²\].
+    fn across_sq(f: &WindForceFilter, i: usize) -> f64 {
+        let r = f.whiskers[i].r_air_b;
+        let w = f.x.q_wb.inverse_transform_vector(&f.x.v_wind_w).normalize();
+        r.norm_squared() - r.dot(&w).powi(2)
+    }
+
+    #[test]
+    fn wind_falloff_state_reads_a_jet_narrower_than_the_frame() {
+        let wind = Vector3::new(3.0, 0.0, 0.0);
+        let (f_on, f_off) = (converged_with(wind, true), converged(wind));
+        // Uniform (synthetic) wind: no fall-off, and the state adapts in 3 m/s.
+        assert!(f_on.wind_falloff_adapting());
+        assert!(f_on.x.wind_falloff.abs() < 0.3, "{}", f_on.x.wind_falloff);
+        assert!((f_on.x.v_wind_w - wind).norm() < 0.3, "{}", f_on.x.v_wind_w);
+        // A Gaussian jet of half-width 0.6 m on the CoM (k = ln 2 / 0.36 = 1.93 /m² to
+        // second order): each sensor sees exp(−ln 2 ρ²/b²) of the axis wind, the guards'
+        // fins (0.44 m out) 0.69 of it, the top one's (0.2 m) 0.93.
+        let jet = |f: &WindForceFilter, i: usize| {
+            (-std::f64::consts::LN_2 * across_sq(f, i) / 0.36).exp()
+        };
+        let (a_on, a_off) = (
+            angles(&f_on, |i| jet(&f_on, i)),
+            angles(&f_off, |i| jet(&f_off, i)),
+        );
+        let t = f_on.time_us() + 20_000;
+        let (mut g_on, mut g_off) = (f_on.clone(), f_off.clone());
+        // The uniform wind has taught the filter k ≈ 0 to within ~0.07; a new jet starts
+        // from the prior again (σ `p0`, uncorrelated), as after a spell of weak wind.
+        let kk = idx::WIND_FALLOFF;
+        for j in 0..N_ERR {
+            g_on.p[(kk, j)] = 0.0;
+            g_on.p[(j, kk)] = 0.0;
+        }
+        g_on.p[(kk, kk)] = 1.0;
+        for _ in 0..30 {
+            g_on.update_whiskers(t, &a_on).unwrap();
+            g_off.update_whiskers(t, &a_off).unwrap();
+        }
+        // With the state: the axis wind and about the jet's k (the quadratic profile is a
+        // little steeper than the Gaussian at the guards); a uniform wind reads the jet low.
+        let (k, w_on, w_off) = (g_on.x.wind_falloff, g_on.x.v_wind_w.x, g_off.x.v_wind_w.x);
+        assert!((1.3..2.3).contains(&k), "k {k}");
+        assert!((w_on - f_on.x.v_wind_w.x).abs() < 0.15, "on {w_on}");
+        assert!(w_off < f_off.x.v_wind_w.x - 0.3, "off {w_off}");
+        // Below min_wind the fall-off is held: a disagreement between the sensors moves
+        // neither its mean nor its variance.
+        let mut s = f_on.clone();
+        s.x.v_wind_w = Vector3::new(0.5, 0.0, 0.0);
+        assert!(!s.wind_falloff_adapting());
+        let a = angles(&s, |i| if across_sq(&s, i) > 0.1 { 0.5 } else { 1.0 });
+        let (k0, pk0) = (
+            s.x.wind_falloff,
+            s.p[(idx::WIND_FALLOFF, idx::WIND_FALLOFF)],
+        );
+        for _ in 0..10 {
+            s.update_whiskers(t, &a).unwrap();
+        }
+        // (The first update predicts 20 ms: the sigma points give P's k entry back to
+        // rounding.)
+        assert!(
+            (s.x.wind_falloff - k0).abs() < 1e-12,
+            "{}",
+            s.x.wind_falloff
+        );
+        let pk = s.p[(idx::WIND_FALLOFF, idx::WIND_FALLOFF)];
+        assert!((pk - pk0).abs() < 1e-12 * pk0, "{pk} vs {pk0}");
     }
 }

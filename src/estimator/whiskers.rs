@@ -117,16 +117,20 @@ impl WindForceFilter {
         let mut sel = [0usize; MAX_WHISKERS];
         sel[..slots.len()].copy_from_slice(slots);
         let n = slots.len();
-        // θ depends on the attitude, v, ω, the wind and its fall-off (not on p or f_touch).
+        // θ depends on the attitude, v, ω, the wind and, while it adapts, the wind's
+        // fall-off (not on p or f_touch). A held fall-off enters at its mean, as a known
+        // constant: its σ (the prior's, in weak wind) must not inflate the whisker noise.
         let falloff = self.process.spread.is_some();
+        let adapting = self.wind_falloff_adapting();
+        let held_falloff = self.x.wind_falloff;
         let depends = [idx::ATT, idx::OMEGA, idx::V, idx::V_WIND, idx::WIND_FALLOFF];
-        let depends = &depends[..if falloff { 5 } else { 4 }];
+        let depends = &depends[..if adapting { 5 } else { 4 }];
         self.ut_update::<M>(Source::Whiskers, &z, &r, 2 * n, depends, move |x| {
             let v_inf_b = relative_airflow_b(&x.q_wb, &x.v_wind_w, &x.v_w);
-            let (v_wind_b, fall) = if falloff {
-                (x.q_wb.inverse_transform_vector(&x.v_wind_w), x.wind_falloff)
-            } else {
-                (nalgebra::Vector3::zeros(), 0.0)
+            let (v_wind_b, fall) = match (falloff, adapting) {
+                (false, _) => (nalgebra::Vector3::zeros(), 0.0),
+                (true, true) => (x.q_wb.inverse_transform_vector(&x.v_wind_w), x.wind_falloff),
+                (true, false) => (x.q_wb.inverse_transform_vector(&x.v_wind_w), held_falloff),
             };
             let mut out = SVector::<f64, M>::zeros();
             for (j, &i) in sel[..n].iter().enumerate() {
