@@ -65,7 +65,9 @@ fn replay_of_a_fast_mode_recording_tracks_the_truth() {
     let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
     let (c_t, c_h) = (col("time_us"), col("health"));
     let (c_est, c_truth) = (col("f_touch_w_n"), col("truth_f_touch_w_n"));
-    assert_eq!(header.len(), 3 + 5 * 6 + 4 * 3);
+    // time, health, source; 5 estimated 3-vectors with variances; thrust scale and wind
+    // fall-off with σ; 4 truth 3-vectors.
+    assert_eq!(header.len(), 3 + 5 * 6 + 2 * 2 + 4 * 3);
     let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
     assert_eq!(rows.len(), reports.len());
     let (mut sum, mut k) = (0.0, 0usize);
