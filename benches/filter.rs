@@ -5,7 +5,8 @@
 //! update and one update with the 4 whiskers at the same time stamp. Variants with a body
 //! airflow update and with the prediction split into two 10 ms steps (the daemon predicts at
 //! every actuator message) are reported next to it, and the cycle and the whisker update with
-//! the large-deflection whisker model on (`…/large_deflection`).
+//! the large-deflection whisker model on (`…/large_deflection`) and without the wind's
+//! fall-off state (`…/uniform_wind`).
 //!
 //! `cargo bench --bench filter`
 //!
@@ -14,7 +15,8 @@
 //! operation N times through a non-inlined `op_*` function, for
 //! `valgrind --tool=callgrind` (inclusive cost of each `op_*` divided by N);
 //! `WHISKERD_BENCH_OP=op_cycle` runs that one only (CPU time with `perf stat -e task-clock`,
-//! minus a run with N = 0 for the set-up).
+//! minus a run with N = 0 for the set-up). `WHISKERD_BENCH_VARIANT=large_deflection` or
+//! `uniform_wind` counts the variants of the same names instead of the shipped configuration.
 
 use criterion::{BatchSize, Criterion};
 use nalgebra::Vector3;
@@ -189,6 +191,16 @@ fn benches(c: &mut Criterion) {
         cycle,
     );
     bench(c, "update_whiskers_4/large_deflection", &ld, whiskers);
+    // Without the wind's fall-off state (`filter.wind_falloff.estimate = false`, a uniform
+    // wind as in the paper): what that state costs.
+    let uniform = setup_with(|cfg| cfg.filter.wind_falloff.estimate = false);
+    bench(
+        c,
+        "full_50hz_cycle/predict_20ms+odometry+whiskers_4/uniform_wind",
+        &uniform,
+        cycle,
+    );
+    bench(c, "update_whiskers_4/uniform_wind", &uniform, whiskers);
 }
 
 macro_rules! icount_ops {
@@ -201,7 +213,15 @@ macro_rules! icount_ops {
             }
         )*
         fn icount(n: usize, only: Option<&str>) {
-            let s = setup();
+            let s = match std::env::var("WHISKERD_BENCH_VARIANT").ok().as_deref() {
+                Some("large_deflection") => {
+                    setup_with(|cfg| cfg.filter.whisker_model.large_deflection = true)
+                }
+                Some("uniform_wind") => {
+                    setup_with(|cfg| cfg.filter.wind_falloff.estimate = false)
+                }
+                _ => setup(),
+            };
             $(
                 let skip = only.is_some_and(|o| o != stringify!($name));
                 for _ in 0..if skip { 0 } else { n } {

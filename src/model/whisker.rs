@@ -52,8 +52,8 @@ pub const MAX_AXIAL_GAIN: f64 = 0.9;
 /// `eq:whisker_measurement`.
 ///
 /// Solved on [0, π/2] (f' = 1 + g cos t + |φ| sin t > 0.1 for `g ≥ −`[`MAX_AXIAL_GAIN`],
-/// so the root is unique) by [`tilt_angle`]: the second-order root as the start and two
-/// Halley steps with a polynomial sine and cosine, a fixed amount of work (deterministic,
+/// so the root is unique) by [`tilt_angle`]: the second-order root as the start and one
+/// Halley step with a polynomial sine and cosine, a fixed amount of work (deterministic,
 /// no allocation, no libm call: this runs for every sigma point and sensor).
 #[inline]
 pub fn whisker_deflection_tilted(v_s: &Vector3<f64>, coeff: f64) -> Vector2<f64> {
@@ -71,21 +71,21 @@ pub fn whisker_deflection_tilted(v_s: &Vector3<f64>, coeff: f64) -> Vector2<f64>
 ///
 /// Start: the positive root of the balance to second order in t,
 /// `(1 + g) t + (p/2) t² = p`, i.e. `t₀ = 2p / ((1 + g) + √((1 + g)² + 2p²))` (≤ √2, so
-/// inside the interval). Then two Halley steps `t ← t − 2 f f' / (2 f'² − f f'')`, cubically
-/// convergent: from t₀'s error of ≤ 0.08 rad (g ≥ −0.7; 0.23 at g = −0.9) they reach
-/// ≤ 2e-13 rad (3e-8 at g = −0.9), far below a whisker's angle noise.
+/// inside the interval). Then one Halley step `t ← t − 2 f f' / (2 f'² − f f'')` (cubically
+/// convergent): for p ≤ 1 rad the error is ≤ 5e-6 rad for g ≥ −0.5 (airflow along the rod
+/// towards the base up to 5.6 m/s at c = 0.016), ≤ 1e-4 rad for g ≥ −0.7 and ≤ 5e-3 rad at
+/// the clamp g = −0.9, against a whisker's angle noise of ~0.01 rad. (A second step gives
+/// 2e-13 rad but costs as much again, for every sigma point and sensor.)
 #[inline]
 pub fn tilt_angle(p: f64, g: f64) -> f64 {
     let half_pi = std::f64::consts::FRAC_PI_2;
     let a = 1.0 + g;
     let mut t = 2.0 * p / (a + (a * a + 2.0 * p * p).sqrt());
-    for _ in 0..2 {
-        let (s, c) = sin_cos_quadrant(t);
-        let f = t + g * s - p * c;
-        let df = 1.0 + g * c + p * s;
-        let ddf = p * c - g * s;
-        t = (t - 2.0 * f * df / (2.0 * df * df - f * ddf)).clamp(0.0, half_pi);
-    }
+    let (s, c) = sin_cos_quadrant(t);
+    let f = t + g * s - p * c;
+    let df = 1.0 + g * c + p * s;
+    let ddf = p * c - g * s;
+    t = (t - 2.0 * f * df / (2.0 * df * df - f * ddf)).clamp(0.0, half_pi);
     t
 }
 
@@ -386,8 +386,9 @@ mod tests {
             Vector3::new(0.0, -4.5, -3.0),
         ] {
             let th = whisker_deflection_tilted(&v, c);
+            // One Halley step ([`tilt_angle`]): the balance to within 1e-6 rad in this range.
             let r = equilibrium_residual(&th, &v, c);
-            assert!(r < 1e-12, "{v}: residual {r}");
+            assert!(r < 1e-6, "{v}: residual {r}");
             // Parallel to the paper's deflection.
             let phi = whisker_deflection(&v, c);
             assert!((th.x * phi.y - th.y * phi.x).abs() < 1e-14 && th.dot(&phi) > 0.0);
@@ -411,8 +412,8 @@ mod tests {
 
     #[test]
     fn tilt_angle_solves_the_balance_over_the_operating_range() {
-        // p up to 1 rad of small-angle deflection, g over [−0.9, 1]: residual of
-        // t + g sin t = p cos t against libm, and the root against 60 plain Newton steps.
+        // p up to 1 rad of small-angle deflection, g over [−0.9, 1]: the root against 60
+        // plain Newton steps with libm.
         for i in 1..=100 {
             let p = f64::from(i) / 100.0;
             for j in 0..=95 {
@@ -424,9 +425,14 @@ mod tests {
                     r = (r - (r + g * s - p * c) / (1.0 + g * c + p * s))
                         .clamp(0.0, std::f64::consts::FRAC_PI_2);
                 }
-                let res = (t + g * t.sin() - p * t.cos()).abs();
-                let tol = if g >= -0.7 { 1e-12 } else { 1e-7 };
-                assert!(res < tol && (t - r).abs() < tol, "p {p} g {g}: {t} vs {r}");
+                let tol = if g >= -0.5 {
+                    5e-6
+                } else if g >= -0.7 {
+                    1e-4
+                } else {
+                    5e-3
+                };
+                assert!((t - r).abs() < tol, "p {p} g {g}: {t} vs {r}");
             }
         }
     }
