@@ -829,4 +829,64 @@ mod tests {
             .iter()
             .all(|s| s.n_hover == 0 && s.wash == s.wash_joint));
     }
+
+    #[test]
+    fn the_mass_coefficient_is_recovered_from_model_consistent_readings() {
+        // The synthetic flight of the configured model (no mass loading of its own) with a
+        // regressor of a few m/s² per rod (as a manoeuvre's specific force gives) and the
+        // readings loaded by λ = 9e-4 rad/(m/s²) through it: the weighted fit recovers λ on
+        // every guard rod and pooled; the top rod (along the thrust axis) is not used on its
+        // own and gets the pooled λ; without the regressor, or with `fit_mass` off, λ = 0.
+        let cfg = shipped();
+        let lambda = 9e-4;
+        let mut f = flight(&cfg, 0.0);
+        for s in &mut f.samples {
+            let u: Vec<Vector2<f64>> = (0..cfg.whiskers.len())
+                .map(|i| {
+                    let w = 0.9 + 0.3 * i as f64;
+                    Vector2::new(2.0 * (w * s.t).sin(), 1.5 * (0.7 * w * s.t).cos() - 0.3)
+                })
+                .collect();
+            for (th, u) in s.theta.iter_mut().zip(&u) {
+                *th += u * lambda;
+            }
+            s.mass_unit = u;
+        }
+        let r = identify(std::slice::from_ref(&f), &cfg, &WhiskerOptions::default()).unwrap();
+        assert!(r.sensors[0].along_thrust && !r.sensors[0].mass_observable);
+        for s in &r.sensors[1..] {
+            assert!(!s.along_thrust && s.mass_observable, "{s:?}");
+            assert!(
+                (s.mass - lambda).abs() < 1e-3 * lambda,
+                "sensor {}: {}",
+                s.id,
+                s.mass
+            );
+            assert!(
+                (s.coeff - cfg.whiskers[s.id as usize].coeff).abs() < 1e-6,
+                "{s:?}"
+            );
+        }
+        let (pooled, ci) = r.mass_pooled.unwrap();
+        assert!((pooled - lambda).abs() < 1e-3 * lambda && ci < 0.01 * lambda);
+        for k in 0..cfg.whiskers.len() {
+            assert!(
+                (r.mass_coeff(k, true) - lambda).abs() < 1e-3 * lambda,
+                "{k}"
+            );
+        }
+        // Off, or nothing to fit: the massless rod.
+        let off = WhiskerOptions {
+            fit_mass: false,
+            ..WhiskerOptions::default()
+        };
+        let r = identify(std::slice::from_ref(&f), &cfg, &off).unwrap();
+        assert!(r.mass_pooled.is_none() && (0..4).all(|k| r.mass_coeff(k, true) == 0.0));
+        let r = identify(&[flight(&cfg, 0.0)], &cfg, &WhiskerOptions::default()).unwrap();
+        assert!(r
+            .sensors
+            .iter()
+            .all(|s| s.mass == 0.0 && !s.mass_observable));
+        assert!((0..4).all(|k| r.mass_coeff(k, true) == 0.0));
+    }
 }
