@@ -10,7 +10,7 @@
 use super::filter::{Source, WindForceFilter, WHISKER_REJECTIONS_BEFORE_RESET};
 use super::state::idx;
 use super::types::{EstimatorError, UpdateOutcome, WhiskerAngles, MAX_WHISKERS};
-use crate::model::{airflow_in_falloff_b, relative_airflow_b};
+use crate::model::{airflow_in_falloff_dir_b, relative_airflow_b};
 use nalgebra::SVector;
 
 impl WindForceFilter {
@@ -127,15 +127,28 @@ impl WindForceFilter {
         let depends = &depends[..if adapting { 5 } else { 4 }];
         self.ut_update::<M>(Source::Whiskers, &z, &r, 2 * n, depends, move |x| {
             let v_inf_b = relative_airflow_b(&x.q_wb, &x.v_wind_w, &x.v_w);
-            let (v_wind_b, fall) = match (falloff, adapting) {
-                (false, _) => (nalgebra::Vector3::zeros(), 0.0),
-                (true, true) => (x.q_wb.inverse_transform_vector(&x.v_wind_w), x.wind_falloff),
-                (true, false) => (x.q_wb.inverse_transform_vector(&x.v_wind_w), held_falloff),
+            let fall = match (falloff, adapting) {
+                (false, _) => 0.0,
+                (true, true) => x.wind_falloff,
+                (true, false) => held_falloff,
+            };
+            // The wind and its direction in body axes, once for all sensors (none for a
+            // uniform wind).
+            let (v_wind_b, w_hat_b) = if fall == 0.0 {
+                (nalgebra::Vector3::zeros(), nalgebra::Vector3::zeros())
+            } else {
+                let w = x.q_wb.inverse_transform_vector(&x.v_wind_w);
+                let s = w.norm();
+                (w, if s > 0.0 { w / s } else { w })
             };
             let mut out = SVector::<f64, M>::zeros();
             for (j, &i) in sel[..n].iter().enumerate() {
                 // The wind where the fins are (`filter.wind_falloff`; uniform: v_inf_b).
-                let v_inf_i = airflow_in_falloff_b(&v_inf_b, &v_wind_b, fall, &geo[i].r_air_b);
+                let v_inf_i = if fall == 0.0 {
+                    v_inf_b
+                } else {
+                    airflow_in_falloff_dir_b(&v_inf_b, &v_wind_b, &w_hat_b, fall, &geo[i].r_air_b)
+                };
                 let th = geo[i].deflection_in_wash(&v_inf_i, &x.omega_b, per_rotor);
                 out[2 * j] = th.x;
                 out[2 * j + 1] = th.y;

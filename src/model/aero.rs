@@ -139,7 +139,20 @@ pub fn airflow_in_falloff_b(
     if k == 0.0 || speed == 0.0 {
         return *v_inf_b;
     }
-    v_inf_b - v_wind_b * (1.0 - wind_falloff_factor(k, r_b, &(v_wind_b / speed)))
+    airflow_in_falloff_dir_b(v_inf_b, v_wind_b, &(v_wind_b / speed), k, r_b)
+}
+
+/// [`airflow_in_falloff_b`] with the wind's unit direction `w_hat_b` given (shared by the
+/// sensors of one sigma point).
+#[inline]
+pub fn airflow_in_falloff_dir_b(
+    v_inf_b: &Vector3<f64>,
+    v_wind_b: &Vector3<f64>,
+    w_hat_b: &Vector3<f64>,
+    k: f64,
+    r_b: &Vector3<f64>,
+) -> Vector3<f64> {
+    v_inf_b - v_wind_b * (1.0 - wind_falloff_factor(k, r_b, w_hat_b))
 }
 
 /// Where the airframe's drag acts, for the wind's fall-off ([`wind_falloff_factor`]): the
@@ -193,9 +206,14 @@ impl AirframeSpread {
 
     /// Drag-weighted squared distance across the wind for moments `m` and
     /// `c = ŵ · z` (the wind direction against the rotor axis).
-    #[inline]
+    #[cfg(test)]
     fn across(m: (f64, f64), c: f64) -> f64 {
-        let c2 = c * c;
+        Self::across_c2(m, c * c)
+    }
+
+    /// [`Self::across`] from `c² = (ŵ · z)²`.
+    #[inline]
+    fn across_c2(m: (f64, f64), c2: f64) -> f64 {
         m.0 * (1.0 + c2) + m.1 * (1.0 - c2)
     }
 }
@@ -217,12 +235,13 @@ impl DragModel {
         k: f64,
         spread: &AirframeSpread,
     ) -> Vector3<f64> {
-        let speed = v_wind_w.norm();
-        if k == 0.0 || speed == 0.0 {
+        let speed_sq = v_wind_w.norm_squared();
+        if k == 0.0 || speed_sq == 0.0 {
             return self.total_force_w(v_wind_w, v_w, z_b_w, thrust);
         }
-        let c = z_b_w.dot(v_wind_w) / speed;
-        let scale = |m| (1.0 - k * AirframeSpread::across(m, c)).max(0.0);
+        // (ŵ · z)², without the square root of |v_wind|.
+        let c2 = z_b_w.dot(v_wind_w).powi(2) / speed_sq;
+        let scale = |m| (1.0 - k * AirframeSpread::across_c2(m, c2)).max(0.0);
         let v_inf_iso = v_wind_w * scale(spread.iso) - v_w;
         let f = drag_force_w(&v_inf_iso, self.mu1, self.mu2);
         if self.k_rd == 0.0 {

@@ -57,12 +57,14 @@ pub const MAX_AXIAL_GAIN: f64 = 0.9;
 /// no allocation, no libm call: this runs for every sigma point and sensor).
 #[inline]
 pub fn whisker_deflection_tilted(v_s: &Vector3<f64>, coeff: f64) -> Vector2<f64> {
-    let phi = whisker_deflection(v_s, coeff);
+    // `whisker_deflection` written out to share |v_s| with the axial gain.
+    let k = coeff * v_s.norm();
+    let phi = Vector2::new(-k * v_s.y, k * v_s.x);
     let p = phi.norm();
     if p == 0.0 || !p.is_finite() {
         return phi;
     }
-    let g = (coeff * v_s.norm() * v_s.z).max(-MAX_AXIAL_GAIN);
+    let g = (k * v_s.z).max(-MAX_AXIAL_GAIN);
     phi * (tilt_angle(p, g) / p)
 }
 
