@@ -91,15 +91,14 @@ pub fn tilt_angle(p: f64, g: f64) -> f64 {
     t
 }
 
-/// `(sin t, cos t)` for t ∈ [0, π/2] by their Taylor series to t¹⁷ and t¹⁶ (truncation
-/// error ≤ (π/2)¹⁸/18! = 5e-13), in nested (Horner) form on u = t²:
-/// `sin t = t (1 − u/(2·3) (1 − u/(4·5) (…)))`, `cos t = 1 − u/(1·2) (1 − u/(3·4) (…))`.
+/// `(sin t, cos t)` for t ∈ [0, π/2] by their Taylor series to t¹³ and t¹² (truncation
+/// error ≤ (π/2)¹⁴/14! = 7e-9, below [`tilt_angle`]'s own; 1e-13 at t ≤ 0.5), in nested
+/// (Horner) form on u = t²: `sin t = t (1 − u/(2·3) (1 − u/(4·5) (…)))`,
+/// `cos t = 1 − u/(1·2) (1 − u/(3·4) (…))`.
 #[inline]
 fn sin_cos_quadrant(t: f64) -> (f64, f64) {
-    /// 1 / ((2k)(2k + 1)) and 1 / ((2k − 1)(2k)) for k = 8 … 1, innermost first.
-    const SIN: [f64; 8] = [
-        1.0 / 272.0,
-        1.0 / 210.0,
+    /// 1 / ((2k)(2k + 1)) and 1 / ((2k − 1)(2k)) for k = 6 … 1, innermost first.
+    const SIN: [f64; 6] = [
         1.0 / 156.0,
         1.0 / 110.0,
         1.0 / 72.0,
@@ -107,9 +106,7 @@ fn sin_cos_quadrant(t: f64) -> (f64, f64) {
         1.0 / 20.0,
         1.0 / 6.0,
     ];
-    const COS: [f64; 8] = [
-        1.0 / 240.0,
-        1.0 / 182.0,
+    const COS: [f64; 6] = [
         1.0 / 132.0,
         1.0 / 90.0,
         1.0 / 56.0,
@@ -119,7 +116,7 @@ fn sin_cos_quadrant(t: f64) -> (f64, f64) {
     ];
     let u = t * t;
     let (mut s, mut c) = (1.0, 1.0);
-    for k in 0..8 {
+    for k in 0..6 {
         s = 1.0 - u * SIN[k] * s;
         c = 1.0 - u * COS[k] * c;
     }
@@ -407,8 +404,9 @@ mod tests {
         for i in 0..=1000 {
             let t = std::f64::consts::FRAC_PI_2 * f64::from(i) / 1000.0;
             let (s, c) = sin_cos_quadrant(t);
-            assert!((s - t.sin()).abs() < 1e-12, "sin {t}: {s}");
-            assert!((c - t.cos()).abs() < 1e-12, "cos {t}: {c}");
+            let tol = if t <= 0.5 { 1e-13 } else { 7e-9 };
+            assert!((s - t.sin()).abs() < tol, "sin {t}: {s}");
+            assert!((c - t.cos()).abs() < tol, "cos {t}: {c}");
         }
     }
 
