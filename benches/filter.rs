@@ -5,8 +5,8 @@
 //! update and one update with the 4 whiskers at the same time stamp. Variants with a body
 //! airflow update and with the prediction split into two 10 ms steps (the daemon predicts at
 //! every actuator message) are reported next to it, and the cycle and the whisker update with
-//! the large-deflection whisker model on (`…/large_deflection`) and without the wind's
-//! fall-off state (`…/uniform_wind`).
+//! the paper's small-angle whisker model (`…/small_angle`) and without the wind's fall-off
+//! state (`…/uniform_wind`).
 //!
 //! `cargo bench --bench filter`
 //!
@@ -15,7 +15,7 @@
 //! operation N times through a non-inlined `op_*` function, for
 //! `valgrind --tool=callgrind` (inclusive cost of each `op_*` divided by N);
 //! `WHISKERD_BENCH_OP=op_cycle` runs that one only (CPU time with `perf stat -e task-clock`,
-//! minus a run with N = 0 for the set-up). `WHISKERD_BENCH_VARIANT=large_deflection` or
+//! minus a run with N = 0 for the set-up). `WHISKERD_BENCH_VARIANT=small_angle` or
 //! `uniform_wind` counts the variants of the same names instead of the shipped configuration.
 
 use criterion::{BatchSize, Criterion};
@@ -181,26 +181,40 @@ fn benches(c: &mut Criterion) {
     bench(c, "update_whiskers_4", &s, whiskers);
     bench(c, "update_airflow", &s, airflow);
     c.bench_function("estimate", |b| b.iter(|| black_box(&s.f0).estimate()));
-    // The whisker model's options on (`filter.whisker_model`), whatever the shipped
-    // configuration says: the large-deflection equilibrium costs per sigma point and sensor.
-    let ld = setup_with(|cfg| cfg.filter.whisker_model.large_deflection = true);
-    bench(
-        c,
-        "full_50hz_cycle/predict_20ms+odometry+whiskers_4/large_deflection",
-        &ld,
-        cycle,
-    );
-    bench(c, "update_whiskers_4/large_deflection", &ld, whiskers);
-    // Without the wind's fall-off state (`filter.wind_falloff.estimate = false`, a uniform
-    // wind as in the paper): what that state costs.
-    let uniform = setup_with(|cfg| cfg.filter.wind_falloff.estimate = false);
-    bench(
-        c,
-        "full_50hz_cycle/predict_20ms+odometry+whiskers_4/uniform_wind",
-        &uniform,
-        cycle,
-    );
-    bench(c, "update_whiskers_4/uniform_wind", &uniform, whiskers);
+    // What two options of the shipped configuration cost: the small-angle whisker model of
+    // the paper instead of the large-deflection one, and a uniform wind (no fall-off state).
+    for (name, _) in VARIANTS {
+        let v = setup_variant(Some(name));
+        bench(
+            c,
+            &format!("full_50hz_cycle/predict_20ms+odometry+whiskers_4/{name}"),
+            &v,
+            cycle,
+        );
+        bench(c, &format!("update_whiskers_4/{name}"), &v, whiskers);
+    }
+}
+
+/// An edit of the shipped configuration.
+type Edit = fn(&mut Config);
+
+/// The benchmarked variants of the shipped configuration, by name.
+const VARIANTS: [(&str, Edit); 2] = [
+    ("small_angle", |cfg| {
+        cfg.filter.whisker_model.large_deflection = false
+    }),
+    ("uniform_wind", |cfg| {
+        cfg.filter.wind_falloff.estimate = false
+    }),
+];
+
+/// [`setup`] for a named variant ([`VARIANTS`]; `None` or an unknown name: the shipped
+/// configuration).
+fn setup_variant(name: Option<&str>) -> Setup {
+    match VARIANTS.iter().find(|(n, _)| Some(*n) == name) {
+        Some((_, edit)) => setup_with(edit),
+        None => setup(),
+    }
 }
 
 macro_rules! icount_ops {
@@ -213,15 +227,7 @@ macro_rules! icount_ops {
             }
         )*
         fn icount(n: usize, only: Option<&str>) {
-            let s = match std::env::var("WHISKERD_BENCH_VARIANT").ok().as_deref() {
-                Some("large_deflection") => {
-                    setup_with(|cfg| cfg.filter.whisker_model.large_deflection = true)
-                }
-                Some("uniform_wind") => {
-                    setup_with(|cfg| cfg.filter.wind_falloff.estimate = false)
-                }
-                _ => setup(),
-            };
+            let s = setup_variant(std::env::var("WHISKERD_BENCH_VARIANT").ok().as_deref());
             $(
                 let skip = only.is_some_and(|o| o != stringify!($name));
                 for _ in 0..if skip { 0 } else { n } {

@@ -41,17 +41,19 @@ fn scenario(root: &Path, cfg: &Config) -> Scenario {
     Scenario::from_toml_str(&text, root.join("hil/scenarios/drag_id_heave.toml")).unwrap()
 }
 
-#[test]
-fn sysid_commands_recover_the_simulated_truth_from_a_recording() {
-    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
-    let cfg_path = root.join("config/hexarotor.toml");
-    let cfg = Config::load(&cfg_path).unwrap();
-    assert!(rel(cfg.drag.mu1, MU1) > 0.2 && rel(cfg.drag.mu2, MU2) > 0.2);
-    let sc = scenario(&root, &cfg);
-    let mut sim = Sim::new(&sc, &cfg, None).unwrap();
-    let dir = std::env::temp_dir().join(format!("whiskerd-sysid-rec-{}", std::process::id()));
+/// Flies `sc` (until `t_end`, or to its end) into `name` in a fresh temporary directory
+/// `whiskerd-{tag}-{pid}`: the simulator (for its truth), the directory and the recording.
+fn record(
+    tag: &str,
+    name: &str,
+    sc: &Scenario,
+    cfg: &Config,
+    t_end: Option<f64>,
+) -> (Sim, PathBuf, PathBuf) {
+    let mut sim = Sim::new(sc, cfg, None).unwrap();
+    let dir = std::env::temp_dir().join(format!("whiskerd-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let tlog = dir.join("drag_id_heave.tlog");
+    let tlog = dir.join(name);
     let w = TlogWriter::create(
         &tlog,
         WriterOptions {
@@ -60,7 +62,18 @@ fn sysid_commands_recover_the_simulated_truth_from_a_recording() {
         },
     )
     .unwrap();
-    record_flight(&mut sim, w, RecordingOptions::for_scenario(&sc), None).unwrap();
+    record_flight(&mut sim, w, RecordingOptions::for_scenario(sc), t_end).unwrap();
+    (sim, dir, tlog)
+}
+
+#[test]
+fn sysid_commands_recover_the_simulated_truth_from_a_recording() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
+    let cfg_path = root.join("config/hexarotor.toml");
+    let cfg = Config::load(&cfg_path).unwrap();
+    assert!(rel(cfg.drag.mu1, MU1) > 0.2 && rel(cfg.drag.mu2, MU2) > 0.2);
+    let sc = scenario(&root, &cfg);
+    let (sim, dir, tlog) = record("sysid-rec", "drag_id_heave.tlog", &sc, &cfg, None);
     let files = [tlog.clone()];
 
     // Thrust scale from the hover and the heave.
@@ -259,25 +272,13 @@ fn sysid_whiskers_identifies_the_rods_mass_loading() {
     }
     let loaded =
         hil::scenario::Scenario::load(root.join("hil/scenarios/lstm_train_joystick.toml")).unwrap();
-    let mut sim = Sim::new(&loaded.scenario, &cfg, None).unwrap();
-    let dir = std::env::temp_dir().join(format!("whiskerd-sysid-mass-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    let tlog = dir.join("joystick.tlog");
-    let w = TlogWriter::create(
-        &tlog,
-        WriterOptions {
-            overwrite: true,
-            ..WriterOptions::default()
-        },
-    )
-    .unwrap();
-    record_flight(
-        &mut sim,
-        w,
-        RecordingOptions::for_scenario(&loaded.scenario),
+    let (sim, dir, tlog) = record(
+        "sysid-mass",
+        "joystick.tlog",
+        &loaded.scenario,
+        &cfg,
         Some(60.0),
-    )
-    .unwrap();
+    );
     let written = dir.join("identified.toml");
     let cfg_file = dir.join("config.toml");
     let text = std::fs::read_to_string(&cfg_path)
