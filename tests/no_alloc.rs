@@ -4,8 +4,8 @@
 //! must make none.
 //!
 //! Its own test binary so that no other test's allocations interfere; the count is per
-//! thread, so its two tests (the shipped configuration, and every whisker-model option on)
-//! may run in parallel.
+//! thread, so its two tests (the shipped configuration, and the paper's with every issue-7
+//! option off) may run in parallel.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -62,11 +62,12 @@ fn predict_update_and_estimate_do_not_allocate() {
     run_without_allocating(&shipped());
 }
 
+/// The other code paths: the paper's small-angle whisker model, uniform wind, no thrust
+/// scale, no wash.
 #[test]
-fn every_whisker_model_option_on_does_not_allocate() {
-    let mut cfg = shipped();
-    cfg.filter.whisker_model.large_deflection = true;
-    run_without_allocating(&cfg);
+fn the_papers_configuration_does_not_allocate() {
+    let paper = whiskerd::replay::ablation::variant_config(&shipped(), "paper").unwrap();
+    run_without_allocating(&paper);
 }
 
 /// A 2 s synthetic run through the filter built from `cfg`, counted.

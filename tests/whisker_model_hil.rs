@@ -9,8 +9,9 @@
 
 use hil::recording::record_scenario;
 use std::path::PathBuf;
-use whiskerd::config::WhiskerModelConfig;
-use whiskerd::replay::ablation::{phase_errors, variant_config, AblationOptions};
+use whiskerd::replay::ablation::{
+    phase_errors, variant_config, without_whisker_model, AblationOptions,
+};
 use whiskerd::replay::run_records;
 
 #[test]
@@ -26,21 +27,21 @@ fn whisker_model_terms_cut_the_joystick_airflow_error() {
     // No calibration file: the pipeline zeroes the whiskers on the ground before take-off
     // (`daemon.ground_zero_s`, the paper's calibration).
     let offsets: Vec<[f64; 2]> = Vec::new();
-    // The shipped filter (all-on: the airflow at the fins; the large deflection and the
-    // Earth's field off, see `config/hexarotor.toml`), the same with every whisker-model term
-    // on, without any, and the paper.
+    // The shipped filter (all-on, see `config/hexarotor.toml`), the same with every
+    // whisker-model term on whatever the config says, without any (the ablation's own
+    // switch), the paper, and the airflow at the fins with the Earth's field alone.
     let shipped = variant_config(&loaded.vehicle, "all-on").unwrap();
     assert!(shipped.whiskers.iter().all(|w| w.rod_length > 0.0));
     let mut all = shipped.clone();
     all.filter.whisker_model.large_deflection = true;
     all.filter.whisker_model.earth_field_ned_ut = Some([19.6, -4.9, 47.6]);
-    let mut earth = shipped.clone();
-    earth.filter.whisker_model.earth_field_ned_ut = Some([19.6, -4.9, 47.6]);
     let mut none = shipped.clone();
-    none.filter.whisker_model = WhiskerModelConfig::default();
-    for w in &mut none.whiskers {
-        w.rod_length = 0.0;
+    without_whisker_model(&mut none);
+    let mut earth = none.clone();
+    for (w, s) in earth.whiskers.iter_mut().zip(&shipped.whiskers) {
+        w.rod_length = s.rod_length;
     }
+    earth.filter.whisker_model.earth_field_ned_ut = Some([19.6, -4.9, 47.6]);
     let paper = variant_config(&loaded.vehicle, "paper").unwrap();
     let mut rmse = Vec::new();
     for (name, cfg) in [
@@ -48,7 +49,7 @@ fn whisker_model_terms_cut_the_joystick_airflow_error() {
         ("shipped", &shipped),
         ("no whisker model", &none),
         ("paper", &paper),
-        ("shipped + Earth's field", &earth),
+        ("fins + Earth's field", &earth),
     ] {
         let run = run_records(cfg, &offsets, &records).unwrap();
         let e = phase_errors(&run, &o);
@@ -61,8 +62,8 @@ fn whisker_model_terms_cut_the_joystick_airflow_error() {
         rmse.push(e.airflow.axes());
     }
     let (all, shipped, none, paper, earth) = (rmse[0], rmse[1], rmse[2], rmse[3], rmse[4]);
-    // Measured on these 30 s: all terms x/y 0.048/0.048 m/s, shipped ≈ without the terms
-    // 0.091/0.093, with the Earth's field 0.089/0.073, paper 0.100/0.094.
+    // Measured on these 30 s (18:10 UTC): all terms = shipped x/y 0.040/0.042 m/s, without
+    // the terms 0.091/0.091, the fins with the Earth's field 0.089/0.073, paper 0.100/0.094.
     for k in 0..2 {
         assert!(
             all[k] < 0.7 * none[k] && all[k] < 0.7 * paper[k],
@@ -74,7 +75,8 @@ fn whisker_model_terms_cut_the_joystick_airflow_error() {
             "axis {k}: {shipped:?} vs {none:?}"
         );
     }
-    // The Earth's field term: the lateral axis (the rods' tilt against the Earth's field).
+    // The Earth's field term alone: the lateral axis (the rods' tilt against the Earth's
+    // field).
     assert!(earth[1] < none[1] - 0.01, "y: {earth:?} vs {none:?}");
     // And the vertical axis no worse than without the terms.
     assert!(all[2] <= none[2] + 0.01, "z: {all:?} vs {none:?}");

@@ -10,7 +10,7 @@
 use super::filter::{Source, WindForceFilter, WHISKER_REJECTIONS_BEFORE_RESET};
 use super::state::idx;
 use super::types::{EstimatorError, UpdateOutcome, WhiskerAngles, MAX_WHISKERS};
-use crate::model::{airflow_in_falloff_dir_b, relative_airflow_b};
+use crate::model::{airflow_in_falloff_b, relative_airflow_b};
 use nalgebra::SVector;
 
 impl WindForceFilter {
@@ -147,7 +147,7 @@ impl WindForceFilter {
                 let v_inf_i = if fall == 0.0 {
                     v_inf_b
                 } else {
-                    airflow_in_falloff_dir_b(&v_inf_b, &v_wind_b, &w_hat_b, fall, &geo[i].r_air_b)
+                    airflow_in_falloff_b(&v_inf_b, &v_wind_b, &w_hat_b, fall, &geo[i].r_air_b)
                 };
                 let th = geo[i].deflection_in_wash(&v_inf_i, &x.omega_b, per_rotor);
                 out[2 * j] = th.x;

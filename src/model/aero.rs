@@ -126,26 +126,11 @@ pub fn wind_falloff_factor(k: f64, r_b: &Vector3<f64>, w_hat_b: &Vector3<f64>) -
 /// Relative airflow at the body point `r_b` (body FRD) in a wind that falls off across the
 /// airframe (issue 7; `eq:rel_airflow_in_body` with the wind of [`wind_falloff_factor`]):
 /// `v_inf_b − (1 − f) v_wind_b`, with `v_inf_b` the CoM's relative airflow, `v_wind_b` the
-/// CoM's wind in body axes and `f` the fall-off factor at `r_b`. The rotation's part
+/// CoM's wind in body axes, `w_hat_b` its unit direction (computed once for all the sensors
+/// of a sigma point) and `f` the fall-off factor at `r_b`. The rotation's part
 /// (`eq:rel_airflow_whisker_in_whisker_frame`) comes on top.
 #[inline]
 pub fn airflow_in_falloff_b(
-    v_inf_b: &Vector3<f64>,
-    v_wind_b: &Vector3<f64>,
-    k: f64,
-    r_b: &Vector3<f64>,
-) -> Vector3<f64> {
-    let speed = v_wind_b.norm();
-    if k == 0.0 || speed == 0.0 {
-        return *v_inf_b;
-    }
-    airflow_in_falloff_dir_b(v_inf_b, v_wind_b, &(v_wind_b / speed), k, r_b)
-}
-
-/// [`airflow_in_falloff_b`] with the wind's unit direction `w_hat_b` given (shared by the
-/// sensors of one sigma point).
-#[inline]
-pub fn airflow_in_falloff_dir_b(
     v_inf_b: &Vector3<f64>,
     v_wind_b: &Vector3<f64>,
     w_hat_b: &Vector3<f64>,
@@ -205,13 +190,7 @@ impl AirframeSpread {
     }
 
     /// Drag-weighted squared distance across the wind for moments `m` and
-    /// `c = ŵ · z` (the wind direction against the rotor axis).
-    #[cfg(test)]
-    fn across(m: (f64, f64), c: f64) -> f64 {
-        Self::across_c2(m, c * c)
-    }
-
-    /// [`Self::across`] from `c² = (ŵ · z)²`.
+    /// `c² = (ŵ · z)²` (the wind direction against the rotor axis).
     #[inline]
     fn across_c2(m: (f64, f64), c2: f64) -> f64 {
         m.0 * (1.0 + c2) + m.1 * (1.0 - c2)
@@ -390,8 +369,8 @@ mod tests {
                 .map(|r| (1.0 - wind_falloff_factor(1.0, r, &w_b)) / 6.0)
                 .sum();
             let c = z.dot(&w);
-            assert!((AirframeSpread::across(sp.rotor, c) - sum).abs() < 1e-15);
-            assert!((AirframeSpread::across(sp.iso, c) - 0.5 * sum).abs() < 1e-15);
+            assert!((AirframeSpread::across_c2(sp.rotor, c * c) - sum).abs() < 1e-15);
+            assert!((AirframeSpread::across_c2(sp.iso, c * c) - 0.5 * sum).abs() < 1e-15);
         }
         // The drag: k = 0 is the uniform model exactly; k > 0 lowers it as the parts' mean
         // wind: isotropic drag at 3.6 · (1 − k · 0.5 · 0.25²/2) for a level wind.

@@ -18,9 +18,8 @@ pub mod wash;
 pub mod whisker;
 
 pub use aero::{
-    airflow_at_whisker_s, airflow_in_falloff_b, airflow_in_falloff_dir_b, drag_force_w,
-    relative_airflow_b, relative_airflow_w, rotor_drag_w, wind_falloff_factor, AirframeSpread,
-    DragModel,
+    airflow_at_whisker_s, airflow_in_falloff_b, drag_force_w, relative_airflow_b,
+    relative_airflow_w, rotor_drag_w, wind_falloff_factor, AirframeSpread, DragModel,
 };
 pub use dynamics::{quaternion_derivative, RigidBody};
 pub use mass_loading::{mass_loading_deflection, specific_force_at_b};

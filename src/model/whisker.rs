@@ -82,13 +82,12 @@ pub fn whisker_deflection_tilted(v_s: &Vector3<f64>, coeff: f64) -> Vector2<f64>
 pub fn tilt_angle(p: f64, g: f64) -> f64 {
     let half_pi = std::f64::consts::FRAC_PI_2;
     let a = 1.0 + g;
-    let mut t = 2.0 * p / (a + (a * a + 2.0 * p * p).sqrt());
+    let t = 2.0 * p / (a + (a * a + 2.0 * p * p).sqrt());
     let (s, c) = sin_cos_quadrant(t);
     let f = t + g * s - p * c;
     let df = 1.0 + g * c + p * s;
     let ddf = p * c - g * s;
-    t = (t - 2.0 * f * df / (2.0 * df * df - f * ddf)).clamp(0.0, half_pi);
-    t
+    (t - 2.0 * f * df / (2.0 * df * df - f * ddf)).clamp(0.0, half_pi)
 }
 
 /// `(sin t, cos t)` for t ∈ [0, π/2] by their Taylor series to t¹³ and t¹² (truncation

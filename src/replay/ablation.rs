@@ -72,11 +72,7 @@ pub fn variant_config(cfg: &Config, variant: &str) -> Option<Config> {
         }
     }
     if !keep("whisker-model") {
-        c.filter.whisker_model = crate::config::WhiskerModelConfig::default();
-        for w in &mut c.whiskers {
-            w.rod_length = 0.0;
-            w.mass_coeff = 0.0;
-        }
+        without_whisker_model(&mut c);
     }
     if variant != "all-on" {
         c.filter.r_theta_rel = 0.0;
@@ -84,6 +80,17 @@ pub fn variant_config(cfg: &Config, variant: &str) -> Option<Config> {
         c.filter.wind_falloff.estimate = false;
     }
     Some(c)
+}
+
+/// Switches off every whisker-model term beyond `eq:whisker_measurement` (the ablation's
+/// `whisker-model` column): `filter.whisker_model`, the airflow at the fins
+/// (`rod_length`) and the rods' mass loading (`mass_coeff`).
+pub fn without_whisker_model(c: &mut Config) {
+    c.filter.whisker_model = crate::config::WhiskerModelConfig::default();
+    for w in &mut c.whiskers {
+        w.rod_length = 0.0;
+        w.mass_coeff = 0.0;
+    }
 }
 
 /// Options of the table.
