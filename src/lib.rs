@@ -5,6 +5,7 @@
 //! (an unscented Kalman filter over the paper's models) turns them into estimates.
 #![warn(missing_docs)]
 
+pub mod airframe;
 pub mod cli;
 pub mod config;
 pub mod daemon;

@@ -268,6 +268,7 @@ struct Core {
     last_report: Option<Report>,
     last_truth: Option<d::WHISKER_SIM_TRUTH_DATA>,
     last_stamp: u64,
+    status_text: link::outputs::StatusTextBuilder,
 }
 
 impl Core {
@@ -382,6 +383,42 @@ impl Core {
         }
     }
 
+    /// The start-up check of the vehicle configuration against the autopilot's own
+    /// parameters: a warning per disagreement and one STATUSTEXT naming them.
+    fn check_against_autopilot(&mut self, cfg: &Config, p: &link::AutopilotParams) {
+        use crate::airframe::{check, Airframe, AirframeError};
+        let af = match Airframe::from_params(p) {
+            Ok(af) => af,
+            // The link has said so already.
+            Err(AirframeError::NoAnswer) => return,
+            Err(e) => {
+                tracing::warn!(error = %e, "vehicle configuration not checked against the autopilot");
+                return;
+            }
+        };
+        for n in &af.notes {
+            tracing::info!(note = %n, "autopilot parameters");
+        }
+        let findings = check(cfg, &af);
+        if findings.is_empty() {
+            tracing::info!(frame = %af.frame, "vehicle configuration matches the autopilot's parameters");
+            return;
+        }
+        for f in &findings {
+            tracing::warn!(key = %f.key, "vehicle configuration disagrees with the autopilot: {}", f.message);
+        }
+        let mut text = format!("whiskerd: {}", findings[0].message);
+        if findings.len() > 1 {
+            text.push_str(&format!(" (+{} more config mismatches, see log)", findings.len() - 1));
+        }
+        for m in self
+            .status_text
+            .build(d::MavSeverity::MAV_SEVERITY_WARNING, &text)
+        {
+            self.published += self.fanout.send(&m) as u64;
+        }
+    }
+
     fn status_line(&self) {
         let Some(r) = &self.last_report else {
             tracing::info!("no estimate yet");
@@ -483,6 +520,7 @@ pub async fn run(
         last_report: None,
         last_truth: None,
         last_stamp: 0,
+        status_text: link::outputs::StatusTextBuilder::new(),
     };
 
     let _ = ctx.notifier.ready("estimating");
@@ -516,6 +554,7 @@ pub async fn run(
                         why = ?why,
                         "remote clock reset (reboot?): time alignment restarted"
                     ),
+                    LinkEvent::Params(p) => core.check_against_autopilot(&cfg, &p),
                     LinkEvent::Connected => tracing::info!("autopilot link connected"),
                     LinkEvent::Disconnected => tracing::warn!("autopilot link lost: re-opening"),
                     // Inputs are decoded from the frames (so that replay sees the same).

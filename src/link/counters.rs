@@ -83,6 +83,12 @@ counters! {
     stream_stops,
     /// SET_MESSAGE_INTERVAL re-requests the stream watchdog sent.
     stream_rerequests,
+    /// PARAM_REQUEST_READ sent (first requests and retries).
+    param_requests,
+    /// Autopilot parameters read.
+    params_read,
+    /// Autopilot parameters asked for and never answered.
+    params_missing,
 }
 
 impl CounterSnapshot {

@@ -9,6 +9,8 @@
 //! - [`framing`]: MAVLink 1/2 frame decoder that counts every kind of error.
 //! - [`task`]: the link task ([`spawn`] → [`LinkHandle`]), [`OutputFanout`].
 //! - [`streams`]: autopilot kind, stream sets, the SET_MESSAGE_INTERVAL state machine.
+//! - [`params`]: the autopilot's parameters (PARAM_REQUEST_READ / PARAM_VALUE, both
+//!   stacks' value encodings).
 //! - [`inputs`]: typed input events (SI units, NED/FRD) and the [`Decoder`].
 //! - [`timesync`]: the autopilot-clock → daemon-clock offset estimator.
 //! - [`outputs`]: HEARTBEAT, COMMAND_LONG, STATUSTEXT, WIND_COV, WIND, DEBUG_VECT,
@@ -25,6 +27,7 @@ pub mod endpoint;
 pub mod framing;
 pub mod inputs;
 pub mod outputs;
+pub mod params;
 pub mod streams;
 pub mod task;
 pub mod timesync;
@@ -33,6 +36,7 @@ pub mod transport;
 pub use counters::{CounterSnapshot, LinkCounters};
 pub use endpoint::{Endpoint, EndpointError};
 pub use inputs::{Decoder, DecoderConfig, InputEvent};
+pub use params::{AutopilotParams, ParamReaderConfig};
 pub use task::{
     spawn, AutopilotInfo, FrameRecord, LinkConfig, LinkEvent, LinkHandle, LinkRole, LinkSender,
     LinkStatus, OutputFanout, SharedIdentity, SourceId,

@@ -8,6 +8,7 @@ use super::endpoint::Endpoint;
 use super::framing::{encode_v2, Decoded, FrameDecoder, FrameError};
 use super::inputs::{DecodeOutcome, Decoder, DecoderConfig, InputEvent};
 use super::outputs;
+use super::params::{self, AutopilotParams, ParamReader, ParamReaderConfig};
 use super::streams::{
     stream_set, Autopilot, RequesterConfig, StreamRates, StreamRequester, StreamState,
 };
@@ -95,6 +96,11 @@ pub struct LinkConfig {
     pub heartbeat_period: Duration,
     /// Stream-request retry tuning.
     pub requester: RequesterConfig,
+    /// Read the autopilot's parameters once it is detected (autopilot links; default
+    /// true), reported as [`LinkEvent::Params`].
+    pub read_params: bool,
+    /// Parameter-read retry tuning.
+    pub params: ParamReaderConfig,
     /// Input decoding tuning.
     pub decoder: DecoderConfig,
     /// Re-open back-off, first delay (default 100 ms).
@@ -140,6 +146,8 @@ impl LinkConfig {
             component_id: DEFAULT_COMPONENT_ID,
             heartbeat_period: Duration::from_secs(1),
             requester: RequesterConfig::default(),
+            read_params: true,
+            params: ParamReaderConfig::default(),
             decoder: DecoderConfig::default(),
             backoff_initial: Duration::from_millis(100),
             backoff_max: Duration::from_secs(5),
@@ -192,6 +200,9 @@ pub enum LinkEvent {
         /// Why.
         why: ClockReset,
     },
+    /// The autopilot's parameters were read (once per detection; names it never
+    /// answered are listed as missing). Sent even if it answered nothing.
+    Params(AutopilotParams),
     /// The transport is (re)connected.
     Connected,
     /// The transport was lost (TCP/serial); it is re-opened with back-off.
@@ -366,6 +377,7 @@ struct LinkTask {
     decoder: Decoder,
     autopilot: Option<AutopilotInfo>,
     requester: Option<StreamRequester>,
+    param_reader: Option<ParamReader>,
     sequence: u8,
     backoff: Backoff,
 }
@@ -399,6 +411,7 @@ impl LinkTask {
             decoder,
             autopilot: None,
             requester: None,
+            param_reader: None,
             sequence: 0,
             backoff,
         }
@@ -539,7 +552,9 @@ impl LinkTask {
                     }
                 }
                 _ = poll.tick() => {
-                    if self.poll_streams(&mut t).await.is_err() {
+                    if self.poll_streams(&mut t).await.is_err()
+                        || self.poll_params(&mut t).await.is_err()
+                    {
                         return SessionEnd::Lost;
                     }
                 }
@@ -577,6 +592,42 @@ impl LinkTask {
             );
             let m = outputs::set_message_interval(ap.system_id, ap.component_id, &cmd);
             self.send(t, &m).await?;
+        }
+        Ok(())
+    }
+
+    /// Sends due PARAM_REQUEST_READs; reports the parameters once all are in or given up.
+    async fn poll_params(&mut self, t: &mut AnyTransport) -> Result<(), ()> {
+        let now = self.now_us();
+        let (Some(reader), Some(ap)) = (self.param_reader.as_mut(), self.autopilot) else {
+            return Ok(());
+        };
+        let names = reader.poll(now);
+        let done = reader.is_done().then(|| reader.result().clone());
+        add(&self.counters.param_requests, names.len() as u64);
+        for n in names {
+            let m = params::request_read(ap.system_id, ap.component_id, &n);
+            self.send(t, &m).await?;
+        }
+        if let Some(p) = done {
+            self.param_reader = None;
+            self.counters
+                .params_missing
+                .store(p.missing.len() as u64, Ordering::Relaxed);
+            if p.no_answer {
+                tracing::warn!(
+                    autopilot = %ap.kind,
+                    "the autopilot answers no parameter request: the vehicle configuration \
+                     is not checked against it (estimating regardless)"
+                );
+            } else {
+                tracing::info!(
+                    read = p.values.len(),
+                    missing = p.missing.len(),
+                    "autopilot parameters read"
+                );
+            }
+            self.emit(LinkEvent::Params(p));
         }
         Ok(())
     }
@@ -723,6 +774,9 @@ impl LinkTask {
                     if self.cfg.identity.get().is_none() {
                         self.cfg.identity.set(sys);
                     }
+                    if self.cfg.read_params && !matches!(kind, Autopilot::Other(_)) {
+                        self.param_reader = Some(ParamReader::new(kind, self.cfg.params));
+                    }
                     if request_streams {
                         self.requester = Some(StreamRequester::new(
                             stream_set(kind, &rates),
@@ -758,6 +812,11 @@ impl LinkTask {
             return Ok(());
         }
         if from_autopilot {
+            if let (MavMessage::PARAM_VALUE(p), Some(reader)) = (msg, self.param_reader.as_mut()) {
+                if reader.on_param_value(p).is_some() {
+                    inc(&self.counters.params_read);
+                }
+            }
             if let Some(req) = self.requester.as_mut() {
                 req.on_message(msg.message_id(), rx_us);
                 if let MavMessage::COMMAND_ACK(ack) = msg {

@@ -47,6 +47,20 @@ pub enum RotorError {
         /// Values given.
         got: usize,
     },
+    /// The autopilot reports nothing on a rotor's output channel (SERVO_OUTPUT_RAW 0, or
+    /// beyond ACTUATOR_OUTPUT_STATUS.active): the configuration has a rotor the
+    /// autopilot does not drive there.
+    #[error(
+        "rotors[{rotor}] (output_channel {channel}): the autopilot reports no output on \
+         channel {channel}; the configuration's rotor count or output_channel does not match \
+         the autopilot's motors"
+    )]
+    NoOutput {
+        /// Rotor index (configuration order).
+        rotor: usize,
+        /// Its configured output channel (1-based).
+        channel: u8,
+    },
     /// A rotor output is NaN or infinite.
     #[error("rotor {rotor}: output is not a finite number")]
     NonFinite {
@@ -223,6 +237,12 @@ impl RotorModel {
                 expected: ch,
                 got: servo_raw.len(),
             })?;
+            if p.is_nan() {
+                return Err(RotorError::NoOutput {
+                    rotor: i,
+                    channel: self.channel[i],
+                });
+            }
         }
         self.mix_pwm(&pwm[..self.n])
     }

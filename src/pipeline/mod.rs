@@ -133,7 +133,12 @@ pub struct Pipeline {
     earth: lstm_source::EarthCorrection,
     /// The rods' mass loading taken off the angles (`whiskers[i].mass_coeff`).
     mass: MassCorrection,
+    /// When the last motor-rejection warning was logged (pipeline time).
+    last_motor_warn_us: Option<u64>,
 }
+
+/// Motor outputs that cannot be used are warned about at most this often [µs].
+const MOTOR_WARN_PERIOD_US: u64 = 10_000_000;
 
 fn us(s: f64) -> u64 {
     (s * 1e6).round() as u64
@@ -207,6 +212,7 @@ impl Pipeline {
             last_airflow: AirflowSource::WhiskerModel,
             earth: lstm_source::EarthCorrection::new(cfg),
             mass: MassCorrection::new(cfg),
+            last_motor_warn_us: None,
             ground: GroundZero::new(cfg, offsets),
         })
     }
@@ -365,7 +371,18 @@ impl Pipeline {
             Ok(out) => out.input,
             Err(e) => {
                 self.counters.motor_rejects += 1;
-                tracing::debug!(error = %e, "motor outputs rejected");
+                let due = self
+                    .last_motor_warn_us
+                    .is_none_or(|l| t.saturating_sub(l) >= MOTOR_WARN_PERIOD_US);
+                if due {
+                    self.last_motor_warn_us = Some(t);
+                    tracing::warn!(
+                        rejected = self.counters.motor_rejects,
+                        error = %e,
+                        "motor outputs rejected: the filter has no thrust input and waits \
+                         (motors stale) until they can be used"
+                    );
+                }
                 return;
             }
         };
