@@ -233,7 +233,8 @@ impl Airframe {
             ap_class_name(class),
             ap_type_name(ty)
         );
-        let geometry = ap_geometry(class, ty).ok_or_else(|| AirframeError::UnknownFrame(frame.clone()))?;
+        let geometry =
+            ap_geometry(class, ty).ok_or_else(|| AirframeError::UnknownFrame(frame.clone()))?;
         let mut channels: Vec<Option<u8>> = vec![None; geometry.len()];
         let mut servo_read = false;
         for ch in 1..=16u8 {
@@ -270,7 +271,9 @@ impl Airframe {
         };
         let spin = |name: &str, default: f64, notes: &mut Vec<String>| {
             p.get(name).unwrap_or_else(|| {
-                notes.push(format!("{name} not read: ArduPilot's default {default} assumed"));
+                notes.push(format!(
+                    "{name} not read: ArduPilot's default {default} assumed"
+                ));
                 default
             })
         };
@@ -383,7 +386,9 @@ impl Airframe {
             let pz = g("PZ").unwrap_or(0.0);
             let km = g("KM");
             if km.is_none() {
-                notes.push(format!("CA_ROTOR{i}_KM not read: spin assumed from the quad X pattern"));
+                notes.push(format!(
+                    "CA_ROTOR{i}_KM not read: spin assumed from the quad X pattern"
+                ));
             }
             let spin = match km {
                 Some(k) if k < 0.0 => Spin::Cw,
@@ -406,16 +411,20 @@ impl Airframe {
             notes.push("THR_MDL_FAC not read".into());
         }
         let hover_thrust = p.get("MPC_THR_HOVER").filter(|h| *h > 0.0 && *h < 1.0);
+        // PX4's coefficients have defaults whether drag fusion is on or not: only taken
+        // when EKF2_DRAG_CTRL says they are in use.
         let drag = match (
             p.get("EKF2_BCOEF_X"),
             p.get("EKF2_BCOEF_Y"),
             p.get("EKF2_MCOEF"),
         ) {
-            (Some(x), Some(y), Some(m)) => Some(EkfDrag {
-                bcoef_x: x,
-                bcoef_y: y,
-                mcoef: m,
-            }),
+            (Some(x), Some(y), Some(m)) if p.get("EKF2_DRAG_CTRL").is_some_and(|c| c > 0.0) => {
+                Some(EkfDrag {
+                    bcoef_x: x,
+                    bcoef_y: y,
+                    mcoef: m,
+                })
+            }
             _ => None,
         };
         Ok(Self {
@@ -431,7 +440,9 @@ impl Airframe {
 
     /// The channel that drives motor `motor` (1-based), if known.
     fn channel_of_motor(&self, motor: usize) -> Option<u8> {
-        self.rotors.get(motor.wrapping_sub(1)).and_then(|r| r.channel)
+        self.rotors
+            .get(motor.wrapping_sub(1))
+            .and_then(|r| r.channel)
     }
 
     /// Whether the output mapping is known (some motor's channel was read).
@@ -471,20 +482,25 @@ pub fn config_hover_thrust(cfg: &Config) -> f64 {
     cfg.vehicle.mass * cfg.vehicle.gravity / (cfg.filter.thrust_scale.initial * total)
 }
 
+/// A configured PWM range (min, max) [µs].
+type PwmPair = (u16, u16);
+
 /// Every disagreement between `cfg` and the autopilot's airframe (empty: they agree on
 /// everything that was read).
 pub fn check(cfg: &Config, af: &Airframe) -> Vec<Finding> {
     let mut out = Vec::new();
-    let push = |out: &mut Vec<Finding>, key: String, message: String| {
-        out.push(Finding { key, message })
-    };
+    let push =
+        |out: &mut Vec<Finding>, key: String, message: String| out.push(Finding { key, message });
     let n_cfg = cfg.rotors.len();
     let n_ap = af.rotors.len();
     if n_cfg != n_ap {
         push(
             &mut out,
             "rotors".into(),
-            format!("config has {n_cfg} rotors, autopilot has {n_ap} ({})", af.frame),
+            format!(
+                "config has {n_cfg} rotors, autopilot has {n_ap} ({})",
+                af.frame
+            ),
         );
     }
     // Output mapping: every configured channel must drive the motor of the same number.
@@ -558,7 +574,7 @@ pub fn check(cfg: &Config, af: &Airframe) -> Vec<Finding> {
         }
     }
     // PWM range and curve, grouped over the rotors that share the disagreement.
-    let mut pwm: Vec<((u16, u16), (f64, f64), Vec<usize>)> = Vec::new();
+    let mut pwm: Vec<(PwmPair, (f64, f64), Vec<usize>)> = Vec::new();
     let mut curve: Vec<(f64, f64, Vec<usize>)> = Vec::new();
     for (i, (c, a)) in cfg.rotors.iter().zip(af.rotors.iter()).enumerate() {
         if let Some((lo, hi)) = a.pwm_range {
@@ -647,7 +663,10 @@ fn rotor_keys(idx: &[usize]) -> String {
         [i] => format!("rotors[{i}]"),
         _ => format!(
             "rotors[{}]",
-            idx.iter().map(|i| i.to_string()).collect::<Vec<_>>().join(",")
+            idx.iter()
+                .map(|i| i.to_string())
+                .collect::<Vec<_>>()
+                .join(",")
         ),
     }
 }
@@ -687,7 +706,8 @@ pub fn starting_config(
         .map(|r| r.position_b[0].hypot(r.position_b[1]))
         .sum::<f64>()
         / base.rotors.len() as f64;
-    let base_z = base.rotors.iter().map(|r| r.position_b[2]).sum::<f64>() / base.rotors.len() as f64;
+    let base_z =
+        base.rotors.iter().map(|r| r.position_b[2]).sum::<f64>() / base.rotors.len() as f64;
     let base_total: f64 = base.rotors.iter().map(|r| r.thrust_max).sum();
     let base_rotor = &base.rotors[0];
     let (thrust_max, thrust_src) = match af.hover_thrust {
@@ -806,7 +826,10 @@ pub fn starting_config(
     let (k_rd, k_src) = match af.drag {
         Some(d) if d.mcoef > 0.0 => (
             d.mcoef / g,
-            format!("from the autopilot's EKF momentum-drag coefficient {:.3} /s: MCOEF / g", d.mcoef),
+            format!(
+                "from the autopilot's EKF momentum-drag coefficient {:.3} /s: MCOEF / g",
+                d.mcoef
+            ),
         ),
         _ => (base.drag.rotor_drag_coeff, format!("NOMINAL ({base_name})")),
     };
@@ -878,6 +901,56 @@ pub fn starting_config(
     })?);
     Config::from_toml_str(&text, "configure output")?;
     Ok(text)
+}
+
+/// Why the autopilot's parameters could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    /// The connection string does not parse.
+    #[error(transparent)]
+    Endpoint(#[from] crate::link::EndpointError),
+    /// No flight controller's HEARTBEAT within the time.
+    #[error("no autopilot heard within {0:?}")]
+    NoAutopilot(std::time::Duration),
+    /// The autopilot was heard but the reading did not end within the time.
+    #[error("the autopilot's parameters were not read within {0:?}")]
+    Timeout(std::time::Duration),
+    /// The link task stopped.
+    #[error("the autopilot link ended")]
+    LinkEnded,
+}
+
+/// Connects to `url` (a connection string as in `[daemon] autopilot`), waits for the
+/// autopilot and reads its parameters (no streams are requested). Needs a tokio runtime
+/// with time and I/O.
+pub async fn read_params(
+    url: &str,
+    timeout: std::time::Duration,
+) -> Result<AutopilotParams, ReadError> {
+    use crate::link::{self, LinkConfig, LinkEvent, LinkRole};
+    let ep: link::Endpoint = url.parse()?;
+    let mut lc = LinkConfig::autopilot(ep);
+    if let LinkRole::Autopilot {
+        request_streams, ..
+    } = &mut lc.role
+    {
+        *request_streams = false;
+    }
+    let mut h = link::spawn(lc);
+    let deadline = tokio::time::Instant::now() + timeout;
+    let mut detected = false;
+    let r = loop {
+        match tokio::time::timeout_at(deadline, h.events.recv()).await {
+            Err(_) if detected => break Err(ReadError::Timeout(timeout)),
+            Err(_) => break Err(ReadError::NoAutopilot(timeout)),
+            Ok(None) => break Err(ReadError::LinkEnded),
+            Ok(Some(LinkEvent::AutopilotDetected(_))) => detected = true,
+            Ok(Some(LinkEvent::Params(p))) => break Ok(p),
+            Ok(Some(_)) => {}
+        }
+    };
+    h.shutdown().await;
+    r
 }
 
 #[cfg(test)]
@@ -966,10 +1039,24 @@ mod tests {
             text[0],
             "rotors: config has 6 rotors, autopilot has 4 (ArduCopter FRAME_CLASS 1 (quad), FRAME_TYPE 1 (X))"
         );
-        assert!(text.iter().any(|t| t.starts_with("rotors[4].output_channel: channel 5: the autopilot drives no motor there")), "{text:#?}");
-        assert!(text.iter().any(|t| t.starts_with("rotors[0].position_b: at 90 deg")), "{text:#?}");
+        assert!(
+            text.iter().any(|t| t.starts_with(
+                "rotors[4].output_channel: channel 5: the autopilot drives no motor there"
+            )),
+            "{text:#?}"
+        );
+        assert!(
+            text.iter()
+                .any(|t| t.starts_with("rotors[0].position_b: at 90 deg")),
+            "{text:#?}"
+        );
         assert!(text.iter().any(|t| t == "rotors[0,1,2,3].pwm_min/pwm_max: 1000-2000 us, the autopilot's zero-to-full-thrust range is 1150-1950 us (MOT_PWM_MIN/MAX with MOT_SPIN_MIN/MAX)"), "{text:#?}");
-        assert!(text.iter().any(|t| t.contains("thrust_model_factor: 0.5, the autopilot's thrust curve has 0.650")), "{text:#?}");
+        assert!(
+            text.iter()
+                .any(|t| t
+                    .contains("thrust_model_factor: 0.5, the autopilot's thrust curve has 0.650")),
+            "{text:#?}"
+        );
         // A hexa whose only fault is the PWM range of one rotor.
         let af6 = Airframe::from_params(&ap_hexa()).unwrap();
         let mut cfg = Config::from_toml_str(
@@ -989,7 +1076,11 @@ mod tests {
         let keys: Vec<String> = check(&cfg, &af6).into_iter().map(|f| f.key).collect();
         assert_eq!(
             keys,
-            ["rotors[0].output_channel", "rotors[1].output_channel", "rotors[3].spin"]
+            [
+                "rotors[0].output_channel",
+                "rotors[1].output_channel",
+                "rotors[3].spin"
+            ]
         );
         // A thrust curve that hovers 30 % off.
         cfg.rotors[3].spin = Spin::Ccw;
@@ -998,7 +1089,11 @@ mod tests {
         cfg.vehicle.mass *= 1.3;
         let f = check(&cfg, &af6);
         assert_eq!(f.len(), 1);
-        assert!(f[0].message.contains("thrust_scale.initial = 1.30"), "{}", f[0]);
+        assert!(
+            f[0].message.contains("thrust_scale.initial = 1.30"),
+            "{}",
+            f[0]
+        );
     }
 
     #[test]
@@ -1006,7 +1101,12 @@ mod tests {
         let mut p = AutopilotParams::new(Autopilot::Px4);
         // PX4's quad X (SIH): rotor 0 front right CCW, 1 rear left CCW, 2 front left CW,
         // 3 rear right CW.
-        let rot = [(0.15, 0.25, 0.05), (-0.15, -0.19, 0.05), (0.15, -0.22, -0.05), (-0.15, 0.2, -0.05)];
+        let rot = [
+            (0.15, 0.25, 0.05),
+            (-0.15, -0.19, 0.05),
+            (0.15, -0.22, -0.05),
+            (-0.15, 0.2, -0.05),
+        ];
         p.set("CA_ROTOR_COUNT", 4.0);
         for (i, (x, y, km)) in rot.iter().enumerate() {
             p.set(&format!("CA_ROTOR{i}_PX"), *x);
@@ -1040,7 +1140,10 @@ mod tests {
         assert_eq!(check(&cfg, &af), Vec::new());
         // The hexa config against it: count first, geometry per rotor.
         let f = check(&shipped(), &af);
-        assert_eq!(f[0].message, "config has 6 rotors, autopilot has 4 (PX4 CA_ROTOR_COUNT 4)");
+        assert_eq!(
+            f[0].message,
+            "config has 6 rotors, autopilot has 4 (PX4 CA_ROTOR_COUNT 4)"
+        );
     }
 
     #[test]

@@ -7,7 +7,8 @@ const USAGE: &str = "usage: whiskerd run --config FILE | replay FILE.tlog... [--
              | train FILE.tlog... --out MODEL.safetensors [--val FILE.tlog...] [--config FILE] [--epochs N] [--lr X] [--seq N] [--batch N] [--seed S]\n       \
              | ablate FILE.tlog... [--config FILE] [--no-ground-zero]\n       \
              | sysid drag|whiskers|thrust FILE.tlog... [--config FILE] [--write-config OUT] [--thrust-scale S]\n       \
-             | export FILE.tlog --csv DIR | check-config FILE | sensors --config FILE | calibrate --config FILE [--out FILE]";
+             | export FILE.tlog --csv DIR | check-config FILE | sensors --config FILE | calibrate --config FILE [--out FILE]\n       \
+             | configure --from-autopilot URL --out FILE [--base FILE] [--mass KG] [--timeout S]";
 
 /// `whiskerd --help` prints [`USAGE`]; errors print their cause chain ([`whiskerd::cli`]).
 fn main() -> std::process::ExitCode {
@@ -47,6 +48,7 @@ fn run(args: &[String]) -> anyhow::Result<()> {
         Some("train") => train_cmd(&args[2..]),
         Some("ablate") => ablate_cmd(&args[2..]),
         Some("sysid") => sysid_cmd(&args[2..]),
+        Some("configure") => configure_cmd(&args[2..]),
         _ => anyhow::bail!("{USAGE}"),
     }
 }
@@ -78,6 +80,87 @@ fn export_cmd(args: &[String]) -> anyhow::Result<()> {
         "{input}: {} records; skipped: {} bad CRC, {} unknown id, {} undecodable, {} garbage bytes, {} truncated tail bytes; {} not exportable",
         r.records, r.bad_crc, r.unknown_id, r.undecodable, r.garbage_bytes, r.truncated_tail_bytes, s.skipped
     );
+    Ok(())
+}
+
+/// `whiskerd configure --from-autopilot URL --out FILE [--base FILE] [--mass KG]
+/// [--timeout S]`: a starting vehicle configuration from the autopilot's parameters.
+fn configure_cmd(args: &[String]) -> anyhow::Result<()> {
+    const USAGE: &str = "usage: whiskerd configure --from-autopilot URL --out FILE [--base FILE] [--mass KG] [--timeout S]";
+    let value = |name: &str| {
+        args.iter()
+            .position(|a| a == name)
+            .map(|i| {
+                args.get(i + 1)
+                    .with_context(|| format!("{name} needs a value\n{USAGE}"))
+            })
+            .transpose()
+    };
+    for a in args.iter().filter(|a| a.starts_with("--")) {
+        if !["--from-autopilot", "--out", "--base", "--mass", "--timeout"].contains(&a.as_str()) {
+            anyhow::bail!("unknown option {a}\n{USAGE}");
+        }
+    }
+    let url = value("--from-autopilot")?.context(USAGE)?;
+    let out = value("--out")?.context(USAGE)?;
+    let (base, base_name) = match value("--base")? {
+        Some(p) => (whiskerd::config::Config::load(p)?, p.clone()),
+        None => (
+            whiskerd::config::Config::from_toml_str(
+                include_str!("../config/hexarotor.toml"),
+                "config/hexarotor.toml",
+            )?,
+            "the shipped config/hexarotor.toml".to_string(),
+        ),
+    };
+    let mass = value("--mass")?
+        .map(|m| {
+            m.parse::<f64>()
+                .with_context(|| format!("--mass {m}: not a number"))
+        })
+        .transpose()?;
+    if let Some(m) = mass {
+        anyhow::ensure!(m.is_finite() && m > 0.0, "--mass must be > 0 kg");
+    }
+    let timeout = value("--timeout")?
+        .map(|s| {
+            s.parse::<f64>()
+                .with_context(|| format!("--timeout {s}: not a number"))
+        })
+        .transpose()?
+        .unwrap_or(30.0);
+    anyhow::ensure!(
+        timeout.is_finite() && timeout > 0.0,
+        "--timeout must be > 0 s"
+    );
+    init_logging();
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("starting the async runtime")?;
+    let params = rt
+        .block_on(whiskerd::airframe::read_params(
+            url,
+            std::time::Duration::from_secs_f64(timeout),
+        ))
+        .with_context(|| format!("reading the autopilot's parameters from {url}"))?;
+    let af = whiskerd::airframe::Airframe::from_params(&params)
+        .context("the autopilot's parameters do not describe a multirotor")?;
+    let text = whiskerd::airframe::starting_config(&af, &base, &base_name, url, mass)?;
+    std::fs::write(out, &text).with_context(|| format!("writing {out}"))?;
+    println!(
+        "{out}: {} ({} rotors, PWM {}-{} us, thrust_model_factor {}); {} parameters read, {} missing",
+        af.frame,
+        af.rotors.len(),
+        af.rotors[0].pwm_range.map_or(0.0, |r| r.0),
+        af.rotors[0].pwm_range.map_or(0.0, |r| r.1),
+        af.thrust_model_factor.map_or("nominal".into(), |f| f.to_string()),
+        params.values.len(),
+        params.missing.len()
+    );
+    for n in &af.notes {
+        println!("note: {n}");
+    }
     Ok(())
 }
 

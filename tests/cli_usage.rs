@@ -28,6 +28,7 @@ fn help_lists_every_subcommand_and_succeeds() {
             "check-config FILE",
             "sensors --config FILE",
             "calibrate --config FILE",
+            "configure --from-autopilot URL --out FILE",
         ] {
             assert!(
                 stdout.contains(sub),

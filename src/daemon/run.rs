@@ -407,9 +407,12 @@ impl Core {
         for f in &findings {
             tracing::warn!(key = %f.key, "vehicle configuration disagrees with the autopilot: {}", f.message);
         }
-        let mut text = format!("whiskerd: {}", findings[0].message);
+        let mut text = format!("whiskerd config {}", findings[0]);
         if findings.len() > 1 {
-            text.push_str(&format!(" (+{} more config mismatches, see log)", findings.len() - 1));
+            text.push_str(&format!(
+                " (+{} more config mismatches, see log)",
+                findings.len() - 1
+            ));
         }
         for m in self
             .status_text

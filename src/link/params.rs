@@ -145,6 +145,7 @@ pub fn initial_names(kind: Autopilot) -> Vec<String> {
                 "EKF2_BCOEF_X",
                 "EKF2_BCOEF_Y",
                 "EKF2_MCOEF",
+                "EKF2_DRAG_CTRL",
             ] {
                 v.push(n.into());
             }
@@ -169,9 +170,7 @@ pub fn follow_ups(kind: Autopilot, name: &str, value: f64) -> Vec<String> {
         Autopilot::Px4 if name == "CA_ROTOR_COUNT" => {
             let n = (value.max(0.0) as usize).min(MAX_PX4_ROTORS);
             (0..n)
-                .flat_map(|i| {
-                    ["PX", "PY", "PZ", "KM"].map(|f| format!("CA_ROTOR{i}_{f}"))
-                })
+                .flat_map(|i| ["PX", "PY", "PZ", "KM"].map(|f| format!("CA_ROTOR{i}_{f}")))
                 .collect()
         }
         Autopilot::Px4 => match name.strip_prefix("PWM_MAIN_FUNC") {

@@ -317,6 +317,29 @@ mod tests {
     }
 
     #[test]
+    fn channel_without_output_names_rotor_and_channel() {
+        // A quad X ArduCopter's SERVO_OUTPUT_RAW: channels 5 and 6 are 0 (decoded NaN).
+        let m = RotorModel::from_config(&cfg()).unwrap();
+        let mut ch = [f64::NAN; 16];
+        ch[..4].copy_from_slice(&[1500.0; 4]);
+        let e = m.mix_channels(&ch).unwrap_err();
+        assert_eq!(
+            e,
+            RotorError::NoOutput {
+                rotor: 4,
+                channel: 5
+            }
+        );
+        assert!(e.to_string().starts_with(
+            "rotors[4] (output_channel 5): the autopilot reports no output on channel 5"
+        ));
+        ch[4] = 1500.0;
+        ch[5] = 1500.0;
+        let out = m.mix_channels(&ch).unwrap();
+        assert!((out.input.f_cmd - 6.0 * m.thrust(0, 0.5)).abs() < 1e-12);
+    }
+
+    #[test]
     fn pwm_mapping_clamps_and_rejects_nan() {
         let m = RotorModel::from_config(&cfg()).unwrap();
         assert_eq!(m.throttle_from_pwm(0, 1500.0).unwrap(), (0.5, false));

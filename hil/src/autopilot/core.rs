@@ -28,6 +28,11 @@
 //! - Any other command: UNSUPPORTED.
 //! - REQUEST_DATA_STREAM (ArduPilot only, no ACK): sets a stream group's rate.
 //!
+//! # Parameters
+//! PARAM_REQUEST_READ (by name, or by index) and PARAM_REQUEST_LIST are answered with
+//! PARAM_VALUE from the core's [`ParamTable`] (empty unless set; the socket mock sets the
+//! simulated vehicle's), each stack's integer encoding; unknown names get no answer.
+//!
 //! PX4 takes a command only when `target_system` is its own system id (not 0) and
 //! `target_component` its component id or 0; ArduPilot also takes `target_system` 0.
 //! Other commands are ignored without an ACK.
@@ -49,6 +54,7 @@ use std::collections::{BTreeSet, HashMap};
 use whiskerd::dialect::*;
 
 use super::messages::{self, OdometrySigmas, OdometryVelocityFrame};
+use super::params::ParamTable;
 use super::profile::{ardupilot_stream_group, ids, Profile, ProfileKind};
 use super::streams::StreamTable;
 use crate::imu::ImuSample;
@@ -134,6 +140,8 @@ pub struct AutopilotCore {
     due: Vec<u32>,
     /// Streams silenced by the test harness ([`AutopilotCore::mute`]).
     muted: BTreeSet<u32>,
+    /// The parameters it answers PARAM_REQUEST_READ / _LIST with.
+    params: ParamTable,
 }
 
 impl AutopilotCore {
@@ -143,6 +151,7 @@ impl AutopilotCore {
             profile = profile.with_truth(hz);
         }
         let streams = StreamTable::new(&profile, 0.0);
+        let kind = profile.kind;
         AutopilotCore {
             boot_t: -opts.boot_offset_s,
             profile,
@@ -159,7 +168,18 @@ impl AutopilotCore {
             counters: CoreCounters::default(),
             due: Vec::new(),
             muted: BTreeSet::new(),
+            params: ParamTable::empty(kind),
         }
+    }
+
+    /// Sets the parameters it answers with (see [`ParamTable::for_vehicle`]).
+    pub fn set_params(&mut self, params: ParamTable) {
+        self.params = params;
+    }
+
+    /// Its parameters.
+    pub fn params(&self) -> &ParamTable {
+        &self.params
     }
 
     /// The profile (with the truth stream if enabled).
@@ -580,6 +600,24 @@ impl AutopilotCore {
                     self.opts.component_id,
                     messages::timesync(now_ns, ts.ts1, header.system_id as u8, header.component_id),
                 ));
+            }
+            MavMessage::PARAM_REQUEST_READ(r)
+                if self.addressed_to_us(r.target_system, r.target_component) =>
+            {
+                if let Some(m) = self.params.read(r) {
+                    *self.counters.sent.entry(m.message_id()).or_default() += 1;
+                    out.push((self.opts.component_id, m));
+                }
+            }
+            MavMessage::PARAM_REQUEST_LIST(r)
+                if self.addressed_to_us(r.target_system, r.target_component) =>
+            {
+                for i in 0..self.params.len() {
+                    if let Some(m) = self.params.value_message(i) {
+                        *self.counters.sent.entry(m.message_id()).or_default() += 1;
+                        out.push((self.opts.component_id, m));
+                    }
+                }
             }
             MavMessage::REQUEST_DATA_STREAM(r)
                 if self.profile.kind == ProfileKind::ArduPilot

@@ -24,6 +24,7 @@ use super::bridge::{
     BridgeCounters, BridgeError, WhiskerBridge, BRIDGE_COMPONENT_ID, BRIDGE_RATE_HZ,
 };
 use super::core::{AutopilotCore, AutopilotOptions, CoreCounters};
+use super::params::ParamTable;
 use super::profile::Profile;
 use super::transport::{Endpoint, Incoming, Transport};
 use super::world::World;
@@ -492,8 +493,11 @@ impl MockAutopilot {
         let component_id = cfg.options.component_id;
         let (ctl_tx, ctl_rx) = mpsc::channel();
         let start = Instant::now();
+        let kind = cfg.profile.kind;
+        let mut core = AutopilotCore::new(cfg.profile, cfg.options);
+        core.set_params(ParamTable::for_vehicle(kind, vehicle, world.sim().params()));
         let runner = Runner {
-            core: AutopilotCore::new(cfg.profile, cfg.options),
+            core,
             world,
             bridge,
             transport,

@@ -10,6 +10,8 @@
 //!   MLX90393 chips on an emulated I2C bus ([`World::take_bus`] for an in-process daemon).
 //! - [`bridge`]: [`WhiskerBridge`], WHISKER_RAW from the chips through the project's
 //!   MLX90393 driver (component [`bridge::BRIDGE_COMPONENT_ID`]).
+//! - [`params`]: [`ParamTable`], the parameters each profile answers with for the
+//!   simulated vehicle (frame, output mapping, PWM range, thrust curve, hover thrust).
 //! - [`transport`], [`mock`]: [`MockAutopilot`], everything on sockets in real time;
 //!   it records every message it receives.
 //! - [`peer`]: a test peer and stream-rate helpers.
@@ -57,6 +59,7 @@ pub mod core;
 pub mod live;
 pub mod messages;
 pub mod mock;
+pub mod params;
 pub mod peer;
 pub mod profile;
 pub mod streams;
@@ -69,6 +72,7 @@ pub use messages::OdometryVelocityFrame;
 pub use mock::{
     statustexts, MockAutopilot, MockBuilder, MockConfig, MockError, Received, ReceivedText,
 };
+pub use params::ParamTable;
 pub use peer::{rate_of, rates_hz, Heard, Peer};
 pub use profile::{ids, Profile, ProfileKind, SrRates};
 pub use transport::Endpoint;
