@@ -16,6 +16,7 @@ pub mod recording;
 pub mod rng;
 pub mod scenario;
 pub mod sim;
+pub mod sitl;
 pub mod touch;
 pub mod trajectory;
 pub mod vehicle;

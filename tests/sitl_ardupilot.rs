@@ -1,0 +1,468 @@
+//! The daemon next to a real autopilot: ArduCopter SITL (hexa, its own multicopter
+//! physics, a uniform wind), flown from the test over MAVLink, the real daemon
+//! (`whiskerd::daemon::run`, in process) on its own SITL serial port with the shipped
+//! `config/hexarotor.toml`, no whiskers (`whisker_source = "none"`,
+//! `assume_no_touch = true`: the wind from the drag model alone).
+//!
+//! Truth: the wind the simulator blows (SIM_WIND_SPD/DIR read back with
+//! PARAM_REQUEST_READ; SIM_WIND_T 1 makes it uniform at every height, no turbulence) and
+//! the vehicle's motion (SIM_STATE). Beside whiskerd's estimate: ArduPilot's own EKF3 wind
+//! (the WIND message; drag fusion with the coefficients SITL suggests for its model).
+//!
+//! The SITL binary is not part of the project: it is looked for at `WHISKERD_SITL`,
+//! `../shared/sitl/` next to the checkout, `/work/shared/sitl/`; where absent the test says
+//! so and passes without flying (unless `WHISKERD_REQUIRE_SITL=1`, as in CI).
+//!
+//! Time: SITL boots at `--speedup 10` (GPS lock and the EKF origin take ~40 s of simulated
+//! time, 4 s of wall time) and flies at 1; the daemon connects only then. The daemon lives
+//! on the wall clock: its clock alignment maps the autopilot's `time_boot_ms` onto its own
+//! monotonic clock (offset and a drift bounded to 500 ppm), its stream watchdogs, 1 Hz
+//! health and 10 Hz outputs are wall-clock periods, and the streams it asks for are
+//! intervals of the autopilot's (simulated) clock. Measured on this flight at
+//! SIM_SPEEDUP 2: no alignment reset, but every input lands on the wall-clock timeline at
+//! half its simulated spacing (the streams arrive at twice the requested rates, 100 Hz
+//! instead of 50), so the filter sees the vehicle's dynamics twice as fast as they are: hover
+//! wind RMSE 1.81 m/s instead of 1.26, thrust scale 0.69 instead of 0.80, a vertical wind of
+//! −3.6 m/s. At speedup 1 the streams arrive at exactly the requested rates. The flight
+//! (ground, take-off, 30 s hover, two laps of the square, landing) takes ~100 s of wall
+//! time.
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use hil::sitl::ardupilot::{self as ap, local_position};
+use hil::sitl::gcs::{Gcs, Heard};
+use hil::sitl::trajectory::Square;
+use hil::sitl::{ArduPilotOptions, ArduPilotSitl};
+use mavlink::{Message, MessageData};
+use nalgebra::{Vector2, Vector3};
+use whiskerd::config::{Config, WhiskerSource};
+use whiskerd::daemon::{run, RunContext, RunSummary};
+use whiskerd::dialect::{self as d, MavMessage};
+use whiskerd::link::streams::msg_id;
+use whiskerd::pipeline::Report;
+
+/// `-I 5`: TCP 5810 (SERIAL0, the test's ground station), 5812 (SERIAL1, the daemon).
+const INSTANCE: u8 = 5;
+/// Speedup while SITL boots (before the daemon connects).
+const BOOT_SPEEDUP: f64 = 10.0;
+/// The wind [m/s] and where it blows from [deg].
+const WIND_SPD: f64 = 4.0;
+const WIND_DIR: f64 = 30.0;
+/// Hover height [m].
+const ALT: f64 = 5.0;
+/// Seconds of each phase (wall clock = simulated time at SIM_SPEEDUP 1).
+const GROUND_S: f64 = 6.0;
+const HOVER_S: f64 = 30.0;
+/// Errors are taken from this long after a phase starts [s].
+const SETTLE_S: f64 = 10.0;
+const SQUARE: Square = Square {
+    start_ne: Vector2::new(0.0, 0.0),
+    side: 10.0,
+    speed: 2.0,
+};
+const LAPS: u32 = 2;
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// SITL's own drag-fusion coefficients for its multicopter model (it prints them at
+/// start: "Suggested EK3_DRAG_BCOEF_* = 17.209, EK3_DRAG_MCOEF = 0.209").
+fn options() -> ArduPilotOptions {
+    ArduPilotOptions::hexa(INSTANCE, BOOT_SPEEDUP)
+        .param("SIM_WIND_SPD", WIND_SPD)
+        .param("SIM_WIND_DIR", WIND_DIR)
+        .param("SIM_WIND_T", 1.0)
+        .param("SIM_WIND_TURB", 0.0)
+        .param("EK3_DRAG_BCOEF_X", 17.209)
+        .param("EK3_DRAG_BCOEF_Y", 17.209)
+        .param("EK3_DRAG_MCOEF", 0.209)
+}
+
+/// Phase boundaries on the ground station's clock [s].
+#[derive(Debug, Default, Clone, Copy)]
+struct Marks {
+    daemon_start: f64,
+    takeoff: f64,
+    hover: (f64, f64),
+    square: (f64, f64),
+    landed: f64,
+}
+
+struct Flight {
+    gcs: Gcs,
+    marks: Marks,
+    /// whiskerd's estimates, on the ground station's clock.
+    reports: Vec<(f64, Report)>,
+    summary: RunSummary,
+    /// The daemon's recording, with record times on the ground station's clock.
+    records: Vec<(f64, whiskerd::record::Record)>,
+    wind_truth_w: Vector3<f64>,
+}
+
+/// Wind velocity (NED, where the air goes) of a speed and the direction it blows from.
+fn wind_from(speed: f64, from_deg: f64) -> Vector3<f64> {
+    let a = from_deg.to_radians();
+    Vector3::new(-speed * a.cos(), -speed * a.sin(), 0.0)
+}
+
+fn fly(sitl_dir: &std::path::Path) -> Flight {
+    let mut sitl = ArduPilotSitl::start(sitl_dir, options()).expect("SITL start");
+    let rec_dir = sitl.dir().join("rec");
+    let mut gcs = Gcs::connect(
+        &format!("tcpout:127.0.0.1:{}", sitl.serial_port(0)),
+        Duration::from_secs(20),
+    )
+    .expect("SITL HEARTBEAT");
+    // Truth and EKF3 at 10 Hz on the ground station's port.
+    gcs.set_interval(d::SIM_STATE_DATA::ID, 10.0).unwrap();
+    gcs.set_interval(d::WIND_DATA::ID, 10.0).unwrap();
+    ap::wait_position(&mut gcs, 10.0, Duration::from_secs(30)).unwrap_or_else(|e| {
+        panic!("{e}\nSITL output:\n{}", sitl.log_tail(30));
+    });
+    let spd = gcs.read_param("SIM_WIND_SPD").unwrap();
+    let dir = gcs.read_param("SIM_WIND_DIR").unwrap();
+    assert_eq!(gcs.read_param("SIM_WIND_T").unwrap(), 1.0);
+    assert_eq!((spd, dir), (WIND_SPD as f32, WIND_DIR as f32));
+    let wind_truth_w = wind_from(f64::from(spd), f64::from(dir));
+    // Real time from here on (see the module comment).
+    assert_eq!(gcs.set_param("SIM_SPEEDUP", 1.0).unwrap(), 1.0);
+
+    let mut cfg = Config::load(root().join("config/hexarotor.toml")).unwrap();
+    cfg.daemon.autopilot = format!("tcpout:127.0.0.1:{}", sitl.serial_port(1));
+    cfg.daemon.whisker_source = WhiskerSource::None;
+    cfg.daemon.assume_no_touch = true;
+    cfg.daemon.record_dir = Some(rec_dir);
+    let mut ctx = RunContext::new(None);
+    ctx.status_period = None;
+    let clock = ctx.clock;
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+    ctx.estimates = Some(tx);
+    let (done_tx, done_rx) = tokio::sync::oneshot::channel::<()>();
+
+    let mut marks = Marks {
+        daemon_start: gcs.now(),
+        ..Marks::default()
+    };
+    let pilot = std::thread::spawn(move || {
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            gcs.pump(Duration::from_secs_f64(GROUND_S));
+            marks.takeoff = gcs.now();
+            ap::guided_takeoff(&mut gcs, ALT, Duration::from_secs(30)).unwrap();
+            marks.hover.0 = gcs.now();
+            let (p, _) = local_position(&gcs).unwrap();
+            let hold = Vector3::new(p.x, p.y, -ALT);
+            while gcs.now() - marks.hover.0 < HOVER_S {
+                ap::position_target(&mut gcs, hold, Vector3::zeros());
+                gcs.pump(Duration::from_millis(200));
+            }
+            marks.hover.1 = gcs.now();
+            let sq = Square {
+                start_ne: hold.xy(),
+                ..SQUARE
+            };
+            marks.square.0 = gcs.now();
+            ap::fly_square(&mut gcs, &sq, -ALT, LAPS, 0.0).unwrap();
+            marks.square.1 = gcs.now();
+            ap::land(&mut gcs, Duration::from_secs(40)).unwrap();
+            marks.landed = gcs.now();
+            gcs.pump(Duration::from_secs(2));
+        }));
+        let _ = done_tx.send(());
+        (r, gcs, marks)
+    });
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let summary = rt
+        .block_on(run(cfg, ctx, async move {
+            let _ = done_rx.await;
+        }))
+        .unwrap();
+    let (r, gcs, marks) = pilot.join().unwrap();
+    if let Err(p) = r {
+        eprintln!("SITL output:\n{}", sitl.log_tail(30));
+        std::panic::resume_unwind(p);
+    }
+    sitl.check_alive().expect("SITL died during the flight");
+    // Daemon clock (UNIX µs) -> ground station clock [s].
+    let offset_s = clock.epoch().duration_since(gcs.opened()).as_secs_f64();
+    let to_gcs = |unix_us: u64| (unix_us as f64 - clock.epoch_unix_us() as f64) * 1e-6 + offset_s;
+    let mut reports = Vec::new();
+    while let Ok(r) = rx.try_recv() {
+        reports.push((to_gcs(r.t_us), r));
+    }
+    let records = whiskerd::replay::read_files(&summary.recording)
+        .unwrap()
+        .into_iter()
+        .map(|r| (to_gcs(r.timestamp_us), r))
+        .collect();
+    drop(sitl);
+    Flight {
+        gcs,
+        marks,
+        reports,
+        summary,
+        records,
+        wind_truth_w,
+    }
+}
+
+/// Horizontal RMSE [m/s] of wind estimates against the truth, with their count.
+fn rmse_xy(est: &[Vector3<f64>], truth: &Vector3<f64>) -> (f64, usize) {
+    let n = est.len();
+    let s: f64 = est.iter().map(|e| (e - truth).xy().norm_squared()).sum();
+    ((s / n.max(1) as f64).sqrt(), n)
+}
+
+/// EKF3's wind (WIND: direction it blows from [deg], speed [m/s], vertical) in [t0, t1].
+fn ekf3_wind(gcs: &Gcs, t0: f64, t1: f64) -> Vec<Vector3<f64>> {
+    // The daemon sends WIND too (ArduPilot routes it here): the autopilot's only.
+    let (_, comp) = gcs.target();
+    gcs.heard_of(d::WIND_DATA::ID, t0, t1)
+        .filter(|h| h.header.component_id == comp)
+        .filter_map(|h| match &h.message {
+            MavMessage::WIND(w) => {
+                let mut v = wind_from(f64::from(w.speed), f64::from(w.direction));
+                v.z = f64::from(w.speed_z);
+                Some(v)
+            }
+            _ => None,
+        })
+        .collect()
+}
+
+/// whiskerd's FILTER_OK wind estimates in [t0, t1].
+fn whiskerd_wind(f: &Flight, t0: f64, t1: f64) -> Vec<Vector3<f64>> {
+    f.reports
+        .iter()
+        .filter(|(t, r)| *t >= t0 && *t <= t1 && r.is_ok())
+        .map(|(_, r)| r.estimate.v_wind_w.mean)
+        .collect()
+}
+
+/// Ground speed from SIM_STATE (truth) in [t0, t1].
+fn sim_speeds(gcs: &Gcs, t0: f64, t1: f64) -> Vec<f64> {
+    gcs.heard_of(d::SIM_STATE_DATA::ID, t0, t1)
+        .filter_map(|h| match &h.message {
+            MavMessage::SIM_STATE(s) => Some(f64::from(s.vn).hypot(f64::from(s.ve))),
+            _ => None,
+        })
+        .collect()
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+/// Rate [Hz] of message `id` from the autopilot (system 1, component 1) in the daemon's
+/// recording over [t0, t1].
+fn recorded_rate(f: &Flight, id: u32, t0: f64, t1: f64) -> f64 {
+    let n = f
+        .records
+        .iter()
+        .filter(|(t, r)| {
+            *t >= t0
+                && *t <= t1
+                && r.header.system_id == 1
+                && r.header.component_id == 1
+                && r.message.message_id() == id
+        })
+        .count();
+    n as f64 / (t1 - t0)
+}
+
+fn mean3(v: &[Vector3<f64>]) -> Vector3<f64> {
+    v.iter().sum::<Vector3<f64>>() / v.len().max(1) as f64
+}
+
+/// Records a failed check (with its message) instead of panicking at once.
+macro_rules! check {
+    ($failed:ident, $cond:expr, $($msg:tt)+) => {
+        // A NaN compares false: it fails the check.
+        let ok: bool = $cond;
+        if !ok {
+            $failed.push(format!("{}: {}", stringify!($cond), format!($($msg)+)));
+        }
+    };
+}
+
+#[test]
+fn ardupilot_sitl_hexa_no_whiskers() {
+    let Some(sitl_dir) = hil::sitl::or_skip(ArduPilotSitl::locate(), "ardupilot_sitl") else {
+        return;
+    };
+    let f = fly(&sitl_dir);
+    // Every number is printed before any check fails.
+    let mut failed: Vec<String> = Vec::new();
+    let m = f.marks;
+    eprintln!("phases (s on the ground station's clock): {m:?}");
+
+    // The flight happened: a hover, then the square at 2 m/s (SIM_STATE truth).
+    let hover_speed = median(sim_speeds(&f.gcs, m.hover.0 + SETTLE_S, m.hover.1));
+    let square_speed = median(sim_speeds(&f.gcs, m.square.0 + 3.0, m.square.1));
+    eprintln!("truth ground speed: hover {hover_speed:.2} m/s, square {square_speed:.2} m/s");
+    check!(failed, hover_speed < 0.3, "hover {hover_speed}");
+    check!(
+        failed,
+        (square_speed - 2.0).abs() < 0.4,
+        "square {square_speed}"
+    );
+
+    // Protocol: the daemon asked for its four streams with SET_MESSAGE_INTERVAL, every
+    // request was acknowledged, and they arrived at the requested rates.
+    let sent_requests = f
+        .records
+        .iter()
+        .filter(|(_, r)| {
+            r.header.component_id == 191
+                && matches!(&r.message, MavMessage::COMMAND_LONG(c)
+                    if c.command == d::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL)
+        })
+        .count();
+    let acks = f
+        .records
+        .iter()
+        .filter(|(_, r)| {
+            matches!(&r.message, MavMessage::COMMAND_ACK(a)
+                if a.command == d::MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL
+                    && a.result == d::MavResult::MAV_RESULT_ACCEPTED)
+        })
+        .count();
+    eprintln!("SET_MESSAGE_INTERVAL: {sent_requests} sent, {acks} accepted");
+    check!(
+        failed,
+        acks >= 4 && acks == sent_requests,
+        "{acks} of {sent_requests}"
+    );
+    let (h0, h1) = (m.hover.0 + 2.0, m.hover.1);
+    for (id, name, want) in [
+        (msg_id::ATTITUDE, "ATTITUDE", 50.0),
+        (msg_id::LOCAL_POSITION_NED, "LOCAL_POSITION_NED", 50.0),
+        (msg_id::SCALED_IMU, "SCALED_IMU", 200.0),
+        (msg_id::SERVO_OUTPUT_RAW, "SERVO_OUTPUT_RAW", 50.0),
+    ] {
+        let got = recorded_rate(&f, id, h0, h1);
+        eprintln!("{name}: {got:.1} Hz (requested {want})");
+        check!(
+            failed,
+            (got - want).abs() < 0.1 * want,
+            "{name} at {got:.1} Hz"
+        );
+    }
+    eprintln!(
+        "daemon: clock alignment resets {}, filter resets {}, late inputs {}",
+        f.summary.link.clock_resets, f.summary.pipeline.resets, f.summary.pipeline.late
+    );
+    check!(failed, f.summary.link.rx_crc_errors == 0, "CRC errors");
+    check!(failed, f.summary.frontend.inputs > 0, "no inputs");
+    // No motor frame rejected: the hexa's six channels are all set.
+    check!(
+        failed,
+        f.summary.frontend.rejected == 0,
+        "{:?}",
+        f.summary.frontend
+    );
+
+    // Estimates published at 10 Hz, and routed by ArduPilot to its ground station port:
+    // WIND_COV from the daemon (component 191) on SERIAL0.
+    let flight_s = m.landed - m.takeoff;
+    let airborne: Vec<_> = f
+        .reports
+        .iter()
+        .filter(|(t, _)| *t >= m.takeoff && *t <= m.landed)
+        .collect();
+    let ok_share =
+        airborne.iter().filter(|(_, r)| r.is_ok()).count() as f64 / airborne.len() as f64;
+    eprintln!(
+        "{} estimates in {flight_s:.1} s airborne, FILTER_OK {:.0} %",
+        airborne.len(),
+        100.0 * ok_share
+    );
+    check!(
+        failed,
+        airborne.len() as f64 > 9.0 * flight_s,
+        "{} estimates",
+        airborne.len()
+    );
+    let wind_cov = f
+        .gcs
+        .heard_of(d::WIND_COV_DATA::ID, m.takeoff, m.landed)
+        .filter(|h: &&Heard| h.header.component_id == 191)
+        .count();
+    eprintln!("WIND_COV routed to the ground station: {wind_cov}");
+    check!(
+        failed,
+        wind_cov as f64 > 9.0 * flight_s,
+        "{wind_cov} WIND_COV"
+    );
+
+    // Accuracy, horizontal wind RMSE, whiskerd beside EKF3.
+    let truth = f.wind_truth_w;
+    let windows = [
+        ("hover", m.hover.0 + SETTLE_S, m.hover.1),
+        ("square", m.square.0 + 3.0, m.square.1),
+    ];
+    eprintln!("truth wind NED {:.2?} m/s", truth.as_slice());
+    let mut res = Vec::new();
+    for (name, t0, t1) in windows {
+        let ekf = ekf3_wind(&f.gcs, t0, t1);
+        let ours = whiskerd_wind(&f, t0, t1);
+        let (e_ekf, n_ekf) = rmse_xy(&ekf, &truth);
+        let (e_ours, n_ours) = rmse_xy(&ours, &truth);
+        let me = mean3(&ours);
+        let mk = mean3(&ekf);
+        eprintln!(
+            "{name:>6}: horizontal wind RMSE  EKF3 {e_ekf:.3} m/s (n {n_ekf}, mean {:.2?})  whiskerd {e_ours:.3} m/s (n {n_ours}, mean {:.2?})",
+            mk.as_slice(),
+            me.as_slice()
+        );
+        check!(
+            failed,
+            n_ekf as f64 > 8.0 * (t1 - t0) && n_ours as f64 > 8.0 * (t1 - t0),
+            "{name}: {n_ekf} WIND, {n_ours} estimates"
+        );
+        res.push((e_ekf, e_ours));
+    }
+    let thrust: Vec<_> = f
+        .reports
+        .iter()
+        .filter(|(t, r)| *t >= m.hover.0 + SETTLE_S && *t <= m.hover.1 && r.is_ok())
+        .map(|(_, r)| r.estimate.thrust_scale.0)
+        .collect();
+    eprintln!(
+        "whiskerd hover: thrust scale {:.3}, wind fall-off {:.2} /m^2",
+        thrust.iter().sum::<f64>() / thrust.len().max(1) as f64,
+        f.reports
+            .iter()
+            .rev()
+            .find(|(t, r)| *t <= m.hover.1 && r.is_ok())
+            .map_or(f64::NAN, |(_, r)| r.estimate.wind_falloff.0)
+    );
+    // On the ground before take-off (reported, not asserted: the lifecycle's part).
+    let ground: Vec<_> = f
+        .reports
+        .iter()
+        .filter(|(t, r)| *t > m.daemon_start + 2.0 && *t < m.takeoff && r.is_ok())
+        .map(|(_, r)| (r.estimate.v_wind_w.mean - truth).norm())
+        .collect();
+    eprintln!(
+        "ground, motors off: {} FILTER_OK estimates, max 3-D wind error {:.2} m/s",
+        ground.len(),
+        ground.iter().copied().fold(0.0, f64::max)
+    );
+    let [(ekf_hover, ours_hover), (ekf_square, ours_square)] = res[..] else {
+        unreachable!()
+    };
+    // EKF3 with SITL's own drag coefficients: the reference works.
+    check!(failed, ekf_hover < 0.6 && ekf_square < 0.7, "{res:?}");
+    // whiskerd with the shipped configuration (not identified for this airframe), no
+    // whiskers: what it achieves today, with a margin.
+    // Measured: 1.26-1.27 m/s in hover, 1.37-1.38 in the square (EKF3 0.43 / 0.48).
+    check!(failed, ours_hover < 1.6, "{res:?}");
+    check!(failed, ours_square < 1.75, "{res:?}");
+    assert!(failed.is_empty(), "failed checks:\n{}", failed.join("\n"));
+}
