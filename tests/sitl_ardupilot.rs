@@ -4,6 +4,10 @@
 //! `config/hexarotor.toml`, no whiskers (`whisker_source = "none"`,
 //! `assume_no_touch = true`: the wind from the drag model alone).
 //!
+//! A second flight puts the `hil` whisker physics on SITL's own truth
+//! (`hil::sitl::whiskers`, WHISKER_RAW from a router between SITL and the daemon) and runs
+//! the full estimator (`whisker_source = "mavlink"`).
+//!
 //! Truth: the wind the simulator blows (SIM_WIND_SPD/DIR read back with
 //! PARAM_REQUEST_READ; SIM_WIND_T 1 makes it uniform at every height, no turbulence) and
 //! the vehicle's motion (SIM_STATE). Beside whiskerd's estimate: ArduPilot's own EKF3 wind
@@ -28,11 +32,14 @@
 //! time.
 
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Duration;
 
 use hil::sitl::ardupilot::{self as ap, local_position};
 use hil::sitl::gcs::{Gcs, Heard};
 use hil::sitl::trajectory::Square;
+use hil::sitl::whiskers::{ardupilot_wind_w, RouterOptions, RouterStats};
 use hil::sitl::{ArduPilotOptions, ArduPilotSitl};
 use mavlink::{Message, MessageData};
 use nalgebra::{Vector2, Vector3};
@@ -44,6 +51,19 @@ use whiskerd::pipeline::Report;
 
 /// `-I 5`: TCP 5810 (SERIAL0, the test's ground station), 5812 (SERIAL1, the daemon).
 const INSTANCE: u8 = 5;
+/// The flight with simulated whiskers: `-I 6`, TCP 5820 (ground station), 5823
+/// (SERIAL2, the whisker router; the daemon talks to the router over UDP).
+const INSTANCE_WHISKERS: u8 = 6;
+/// The scenario whose vehicle and `[whiskers]` truth the simulated whiskers use.
+const WHISKER_SCENARIO: &str = "hil/scenarios/hover.toml";
+
+/// The flights run one at a time: each is a real-time autopilot simulation plus the
+/// daemon, and on a 2-core machine two at once starve each other.
+static ONE_AT_A_TIME: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner())
+}
 /// Speedup while SITL boots (before the daemon connects).
 const BOOT_SPEEDUP: f64 = 10.0;
 /// The wind [m/s] and where it blows from [deg].
@@ -69,8 +89,8 @@ fn root() -> PathBuf {
 
 /// SITL's own drag-fusion coefficients for its multicopter model (it prints them at
 /// start: "Suggested EK3_DRAG_BCOEF_* = 17.209, EK3_DRAG_MCOEF = 0.209").
-fn options() -> ArduPilotOptions {
-    ArduPilotOptions::hexa(INSTANCE, BOOT_SPEEDUP)
+fn options(instance: u8) -> ArduPilotOptions {
+    ArduPilotOptions::hexa(instance, BOOT_SPEEDUP)
         .param("SIM_WIND_SPD", WIND_SPD)
         .param("SIM_WIND_DIR", WIND_DIR)
         .param("SIM_WIND_T", 1.0)
@@ -99,16 +119,20 @@ struct Flight {
     /// The daemon's recording, with record times on the ground station's clock.
     records: Vec<(f64, whiskerd::record::Record)>,
     wind_truth_w: Vector3<f64>,
+    /// The whisker router's counters (flight with simulated whiskers).
+    router: Option<RouterStats>,
 }
 
-/// Wind velocity (NED, where the air goes) of a speed and the direction it blows from.
-fn wind_from(speed: f64, from_deg: f64) -> Vector3<f64> {
-    let a = from_deg.to_radians();
-    Vector3::new(-speed * a.cos(), -speed * a.sin(), 0.0)
-}
-
-fn fly(sitl_dir: &std::path::Path) -> Flight {
-    let mut sitl = ArduPilotSitl::start(sitl_dir, options()).expect("SITL start");
+/// Flies the test's flight; `whiskers`: with the whisker router between SITL and the
+/// daemon (`whisker_source = "mavlink"`), otherwise the daemon on SERIAL1 without
+/// whiskers (`assume_no_touch`).
+fn fly(sitl_dir: &std::path::Path, whiskers: bool) -> Flight {
+    let instance = if whiskers {
+        INSTANCE_WHISKERS
+    } else {
+        INSTANCE
+    };
+    let mut sitl = ArduPilotSitl::start(sitl_dir, options(instance)).expect("SITL start");
     let rec_dir = sitl.dir().join("rec");
     let mut gcs = Gcs::connect(
         &format!("tcpout:127.0.0.1:{}", sitl.serial_port(0)),
@@ -125,15 +149,35 @@ fn fly(sitl_dir: &std::path::Path) -> Flight {
     let dir = gcs.read_param("SIM_WIND_DIR").unwrap();
     assert_eq!(gcs.read_param("SIM_WIND_T").unwrap(), 1.0);
     assert_eq!((spd, dir), (WIND_SPD as f32, WIND_DIR as f32));
-    let wind_truth_w = wind_from(f64::from(spd), f64::from(dir));
+    let wind_truth_w = ardupilot_wind_w(f64::from(spd), f64::from(dir));
     // Real time from here on (see the module comment).
     assert_eq!(gcs.set_param("SIM_SPEEDUP", 1.0).unwrap(), 1.0);
 
     let mut cfg = Config::load(root().join("config/hexarotor.toml")).unwrap();
-    cfg.daemon.autopilot = format!("tcpout:127.0.0.1:{}", sitl.serial_port(1));
-    cfg.daemon.whisker_source = WhiskerSource::None;
-    cfg.daemon.assume_no_touch = true;
     cfg.daemon.record_dir = Some(rec_dir);
+    let stop_router = Arc::new(AtomicBool::new(false));
+    let router = if whiskers {
+        let port = hil::demo::free_udp_port().unwrap();
+        cfg.daemon.autopilot = format!("udpin:127.0.0.1:{port}");
+        cfg.daemon.whisker_source = WhiskerSource::Mavlink;
+        let opts = RouterOptions {
+            autopilot: format!("tcpout:127.0.0.1:{}", sitl.serial_port(2)),
+            daemon: format!("udpout:127.0.0.1:{port}"),
+            rate_hz: 50.0,
+            shield_on_ground: true,
+            seed: 1,
+        };
+        let loaded = hil::scenario::Scenario::load(root().join(WHISKER_SCENARIO)).unwrap();
+        let stop = stop_router.clone();
+        Some(std::thread::spawn(move || {
+            hil::sitl::whiskers::run(&opts, &loaded.vehicle, &loaded.scenario.whiskers, stop)
+        }))
+    } else {
+        cfg.daemon.autopilot = format!("tcpout:127.0.0.1:{}", sitl.serial_port(1));
+        cfg.daemon.whisker_source = WhiskerSource::None;
+        cfg.daemon.assume_no_touch = true;
+        None
+    };
     let mut ctx = RunContext::new(None);
     ctx.status_period = None;
     let clock = ctx.clock;
@@ -182,6 +226,8 @@ fn fly(sitl_dir: &std::path::Path) -> Flight {
         }))
         .unwrap();
     let (r, gcs, marks) = pilot.join().unwrap();
+    stop_router.store(true, Ordering::Relaxed);
+    let router = router.map(|h| h.join().unwrap().expect("whisker router"));
     if let Err(p) = r {
         eprintln!("SITL output:\n{}", sitl.log_tail(30));
         std::panic::resume_unwind(p);
@@ -207,6 +253,7 @@ fn fly(sitl_dir: &std::path::Path) -> Flight {
         summary,
         records,
         wind_truth_w,
+        router,
     }
 }
 
@@ -225,7 +272,7 @@ fn ekf3_wind(gcs: &Gcs, t0: f64, t1: f64) -> Vec<Vector3<f64>> {
         .filter(|h| h.header.component_id == comp)
         .filter_map(|h| match &h.message {
             MavMessage::WIND(w) => {
-                let mut v = wind_from(f64::from(w.speed), f64::from(w.direction));
+                let mut v = ardupilot_wind_w(f64::from(w.speed), f64::from(w.direction));
                 v.z = f64::from(w.speed_z);
                 Some(v)
             }
@@ -295,7 +342,8 @@ fn ardupilot_sitl_hexa_no_whiskers() {
     let Some(sitl_dir) = hil::sitl::or_skip(ArduPilotSitl::locate(), "ardupilot_sitl") else {
         return;
     };
-    let f = fly(&sitl_dir);
+    let _one = serial();
+    let f = fly(&sitl_dir, false);
     // Every number is printed before any check fails.
     let mut failed: Vec<String> = Vec::new();
     let m = f.marks;
@@ -408,7 +456,7 @@ fn ardupilot_sitl_hexa_no_whiskers() {
     ];
     eprintln!("truth wind NED {:.2?} m/s", truth.as_slice());
     let mut res = Vec::new();
-    for (name, t0, t1) in windows {
+    for &(name, t0, t1) in &windows {
         let ekf = ekf3_wind(&f.gcs, t0, t1);
         let ours = whiskerd_wind(&f, t0, t1);
         let (e_ekf, n_ekf) = rmse_xy(&ekf, &truth);
@@ -464,5 +512,108 @@ fn ardupilot_sitl_hexa_no_whiskers() {
     // Measured: 1.26-1.27 m/s in hover, 1.37-1.38 in the square (EKF3 0.43 / 0.48).
     check!(failed, ours_hover < 1.6, "{res:?}");
     check!(failed, ours_square < 1.75, "{res:?}");
+    assert!(failed.is_empty(), "failed checks:\n{}", failed.join("\n"));
+}
+
+/// Whiskers on a real autopilot: the `hil` whisker physics on SITL's own truth (its
+/// vehicle's attitude, velocity, rates and specific force from SIM_STATE, its wind from
+/// the SIM_WIND_* parameters), published as WHISKER_RAW by the router between SITL and
+/// the daemon, and the full estimator (`whisker_source = "mavlink"`, touch and wind
+/// apart) on the same flight, beside EKF3. The whiskers are shielded from the wind while
+/// the vehicle is disarmed (the daemon zeroes them on the ground). There is no touch in
+/// this flight: every force the filter puts in f_touch is spurious.
+#[test]
+fn ardupilot_sitl_hexa_with_simulated_whiskers() {
+    let Some(sitl_dir) = hil::sitl::or_skip(ArduPilotSitl::locate(), "ardupilot_sitl") else {
+        return;
+    };
+    let _one = serial();
+    let f = fly(&sitl_dir, true);
+    let mut failed: Vec<String> = Vec::new();
+    let m = f.marks;
+    eprintln!("phases (s on the ground station's clock): {m:?}");
+    let router = f.router.clone().expect("router stats");
+    let router_s = m.landed + 2.0 - m.daemon_start;
+    eprintln!(
+        "router: {} whisker cycles in {router_s:.0} s, {} frames to the daemon, {} to SITL, {} rejected",
+        router.cycles, router.to_daemon, router.to_autopilot, router.rejected
+    );
+    check!(failed, router.cycles as f64 > 45.0 * router_s, "{router:?}");
+    check!(failed, router.rejected == 0, "{router:?}");
+    check!(
+        failed,
+        (router.wind_w - f.wind_truth_w).norm() < 1e-5,
+        "{router:?}"
+    );
+    eprintln!(
+        "daemon: ground zeros {}, frontend {:?}",
+        f.summary.pipeline.ground_zeros, f.summary.frontend
+    );
+    check!(
+        failed,
+        f.summary.pipeline.ground_zeros >= 1,
+        "whiskers not zeroed"
+    );
+    check!(
+        failed,
+        f.summary.frontend.whisker_dropped == 0,
+        "{:?}",
+        f.summary.frontend
+    );
+
+    let truth = f.wind_truth_w;
+    let windows = [
+        ("hover", m.hover.0 + SETTLE_S, m.hover.1),
+        ("square", m.square.0 + 3.0, m.square.1),
+    ];
+    let mut res = Vec::new();
+    for &(name, t0, t1) in &windows {
+        let ekf = ekf3_wind(&f.gcs, t0, t1);
+        let ours = whiskerd_wind(&f, t0, t1);
+        let (e_ekf, _) = rmse_xy(&ekf, &truth);
+        let (e_ours, n_ours) = rmse_xy(&ours, &truth);
+        let vert = mean3(&ours).z;
+        let touch: Vec<f64> = f
+            .reports
+            .iter()
+            .filter(|(t, r)| *t >= t0 && *t <= t1 && r.is_ok())
+            .map(|(_, r)| r.estimate.f_touch_w.mean.norm())
+            .collect();
+        let touch_rms =
+            (touch.iter().map(|x| x * x).sum::<f64>() / touch.len().max(1) as f64).sqrt();
+        let touch_max = touch.iter().copied().fold(0.0, f64::max);
+        eprintln!(
+            "{name:>6}: horizontal wind RMSE  EKF3 {e_ekf:.3} m/s  whiskerd {e_ours:.3} m/s (n {n_ours}, mean {:.2?}, vertical {vert:.2})  spurious touch RMS {touch_rms:.2} N, max {touch_max:.2} N",
+            mean3(&ours).as_slice()
+        );
+        check!(
+            failed,
+            n_ours as f64 > 8.0 * (t1 - t0),
+            "{name}: {n_ours} estimates"
+        );
+        res.push((e_ekf, e_ours, touch_rms, vert));
+    }
+    let ts: Vec<_> = f
+        .reports
+        .iter()
+        .filter(|(t, r)| *t >= m.hover.0 + SETTLE_S && *t <= m.hover.1 && r.is_ok())
+        .map(|(_, r)| r.estimate.thrust_scale.0)
+        .collect();
+    eprintln!(
+        "whiskerd hover: thrust scale {:.3}",
+        ts.iter().sum::<f64>() / ts.len().max(1) as f64
+    );
+    let [(_, hover_wind, hover_touch, hover_vert), (_, square_wind, square_touch, _)] = res[..]
+    else {
+        unreachable!()
+    };
+    // What the full estimator achieves today with the shipped configuration (not
+    // identified for SITL's airframe), with a margin. Measured: hover wind 0.54 m/s,
+    // vertical 0.05 m/s, spurious touch 0.26 N RMS; square 0.49 m/s and 1.07 N.
+    check!(failed, hover_wind < 0.8, "{res:?}");
+    check!(failed, hover_vert.abs() < 0.3, "{res:?}");
+    check!(failed, hover_touch < 0.5, "{res:?}");
+    check!(failed, square_wind < 0.8, "{res:?}");
+    check!(failed, square_touch < 1.6, "{res:?}");
     assert!(failed.is_empty(), "failed checks:\n{}", failed.join("\n"));
 }

@@ -4,6 +4,7 @@
 //! hil fly SCENARIO [--seed N] [--out|--record FILE.tlog [--profile px4|ardupilot]]
 //! hil live SCENARIO [--autopilot ENDPOINT] [--profile px4|ardupilot] [--bridge] ...
 //! hil demo [SCENARIO] [--profile px4|ardupilot] [--bridge] [--seconds S] [--record DIR] [--gcs ENDPOINT]
+//! hil sitl-whiskers --autopilot ENDPOINT --daemon ENDPOINT [--scenario FILE] [--rate HZ] [--no-shield] [--seed N]
 //! ```
 //!
 //! `demo` runs the whole system with no hardware: the mock autopilot flying the scenario in
@@ -19,7 +20,7 @@ use hil::scenario::Scenario;
 use hil::sim::{Sim, StepOutput};
 use hil::trajectory::Phase;
 
-const USAGE: &str = "usage: hil fly SCENARIO [--seed N] [--out|--record FILE.tlog [--profile px4|ardupilot]]\n       hil demo [SCENARIO] [--profile px4|ardupilot] [--bridge] [--seconds S] [--record DIR] [--gcs ENDPOINT] [--seed N]\n       hil live SCENARIO [--autopilot ENDPOINT] [--profile px4|ardupilot] [--bridge] [--seed N] [--truth] [--sr HZ] [--speed X] [--odometry-ned]";
+const USAGE: &str = "usage: hil fly SCENARIO [--seed N] [--out|--record FILE.tlog [--profile px4|ardupilot]]\n       hil demo [SCENARIO] [--profile px4|ardupilot] [--bridge] [--seconds S] [--record DIR] [--gcs ENDPOINT] [--seed N]\n       hil live SCENARIO [--autopilot ENDPOINT] [--profile px4|ardupilot] [--bridge] [--seed N] [--truth] [--sr HZ] [--speed X] [--odometry-ned]\n       hil sitl-whiskers --autopilot ENDPOINT --daemon ENDPOINT [--scenario FILE] [--rate HZ] [--no-shield] [--seed N]";
 
 /// Parsed command line of `hil fly`.
 #[derive(Debug, PartialEq)]
@@ -340,6 +341,27 @@ fn print_estimate(r: &whiskerd::pipeline::Report, truth: Option<&hil::sim::Truth
     );
 }
 
+/// `hil sitl-whiskers`: whisker readings from the simulated physics on an autopilot SITL's
+/// truth, routed to the daemon with every autopilot frame (runs until interrupted).
+fn sitl_whiskers(args: &[String]) -> anyhow::Result<()> {
+    use hil::sitl::whiskers::{run, RouterOptions};
+    let (opts, scenario) = RouterOptions::parse(args).map_err(anyhow::Error::msg)?;
+    let loaded =
+        Scenario::load(&scenario).with_context(|| format!("scenario {}", scenario.display()))?;
+    println!(
+        "hil sitl-whiskers: {} <-> {}, whiskers of {} ({} at {} Hz)",
+        opts.autopilot,
+        opts.daemon,
+        loaded.vehicle_file.display(),
+        scenario.display(),
+        opts.rate_hz
+    );
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let stats = run(&opts, &loaded.vehicle, &loaded.scenario.whiskers, stop)?;
+    println!("{stats:?}");
+    Ok(())
+}
+
 /// `hil --help` prints [`USAGE`]; errors print their cause chain ([`whiskerd::cli`]).
 fn main() -> std::process::ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -354,6 +376,7 @@ fn run(args: &[String]) -> anyhow::Result<()> {
         Some("live") => Ok(hil::autopilot::live::run_live(
             &hil::autopilot::live::parse_live(&args[1..])?,
         )?),
+        Some("sitl-whiskers") => sitl_whiskers(&args[1..]),
         _ => bail!("{USAGE}"),
     }
 }

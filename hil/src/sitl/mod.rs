@@ -9,10 +9,13 @@
 //! - [`ardupilot`]: the ArduCopter flight sequence (GUIDED, arm, take-off, position
 //!   targets, land).
 //! - [`trajectory`]: a square flown at constant speed as moving position targets.
+//! - [`whiskers`]: a router between the autopilot and the daemon that adds WHISKER_RAW
+//!   from the `hil` whisker physics on the simulator's own truth.
 
 pub mod ardupilot;
 pub mod gcs;
 pub mod trajectory;
+pub mod whiskers;
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
