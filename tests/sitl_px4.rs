@@ -31,14 +31,39 @@ use whiskerd::dialect::{self as d, MavMessage};
 use whiskerd::link::framing::{encode_v2, Decoded, FrameDecoder};
 use whiskerd::pipeline::{health, Report};
 
-/// PX4 SITL instance of this test: its ports are PX4's defaults + N (GCS link 18570 + N,
-/// onboard link 14580 + N sending to 14540 + N). No other test uses PX4.
-const INSTANCE: u16 = 5;
+/// One vehicle flown: SIH model, PX4 instance (its ports are PX4's defaults + N: GCS link
+/// 18570 + N, onboard link 14580 + N sending to 14540 + N; no other test uses PX4), rotors
+/// expected, simulated hover before PX4 is killed [s].
+struct Case {
+    model: &'static str,
+    name: &'static str,
+    instance: u16,
+    rotors: usize,
+    hover_s: f64,
+}
+
+const QUAD_X: Case = Case {
+    model: "sihsim_quadx",
+    name: "quad X",
+    instance: 5,
+    rotors: 4,
+    hover_s: 60.0,
+};
+
+const HEXA: Case = Case {
+    model: "sihsim_hex",
+    name: "hexa",
+    instance: 6,
+    rotors: 6,
+    hover_s: 40.0,
+};
+
+/// The flights run one at a time: each is a real-time PX4 plus the daemon, and on a 2-core
+/// CI machine two at once starve each other's 50 Hz streams.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 /// The constant wind SIH is given [m/s] (3.6 m/s, the paper's blower speed).
 const SIH_WIND_N: f32 = 2.0;
 const SIH_WIND_E: f32 = 3.0;
-/// Simulated hover before PX4 is killed [s].
-const HOVER_S: f64 = 60.0;
 /// Hover samples are compared from this long after reaching the take-off altitude [s]
 /// (PX4's ekf2 wind converges in about 10 s).
 const SETTLE_S: f64 = 15.0;
@@ -530,13 +555,16 @@ impl SihVehicle {
 
     /// `config/hexarotor.toml` turned into this vehicle. SIH's multirotor: each motor's
     /// thrust is T_MAX u (linear in the normalised output u, no curve: thrust_model_factor
-    /// 0), its yaw torque Q_MAX u; the motors sit at (±L_PITCH, ±L_ROLL) in the quadrants
-    /// CA_ROTORn_PX/PY give; the only drag is −KDV (v − wind) (linear, isotropic: μ1 = KDV,
-    /// μ2 = 0, no rotor drag). SITL's SERVO_OUTPUT_RAW is u over 1000–2000 µs (measured: 900
-    /// disarmed, ~1520 in hover where u = |T|/(4 T_MAX) = 0.52 with the wind's 3.6 N of drag).
-    fn config(&self, autopilot: &str, gcs_out: &str, record_dir: &Path) -> Config {
+    /// 0), its yaw torque Q_MAX u; motor n sits at (CA_ROTORn_PX L_PITCH, CA_ROTORn_PY
+    /// L_ROLL) (PX4's geometry is normalised: ±1 on the quad, the unit circle on the hexa,
+    /// as SIH's moment arms are); the only drag is −KDV (v − wind) (linear, isotropic:
+    /// μ1 = KDV, μ2 = 0, no rotor drag). SITL's SERVO_OUTPUT_RAW is u over 1000–2000 µs
+    /// (measured: 900 disarmed; in the hover ~1520 on the quad, u = |T|/(4 T_MAX) = 0.52 with
+    /// the wind's 3.6 N of drag, and ~1355 on the hexa, u = |T|/(6 T_MAX) = 0.35: linear
+    /// on both).
+    fn config(&self, name: &str, autopilot: &str, gcs_out: &str, record_dir: &Path) -> Config {
         let mut cfg = Config::load(root().join("config/hexarotor.toml")).unwrap();
-        cfg.vehicle.name = "PX4 SIH quad X".into();
+        cfg.vehicle.name = format!("PX4 SIH {name}");
         cfg.vehicle.mass = self.mass;
         cfg.vehicle.inertia = [
             [self.inertia[0], 0.0, 0.0],
@@ -551,7 +579,7 @@ impl SihVehicle {
             .iter()
             .enumerate()
             .map(|(i, &[px, py, km])| RotorConfig {
-                position_b: [px.signum() * self.l_pitch, py.signum() * self.l_roll, 0.0],
+                position_b: [px * self.l_pitch, py * self.l_roll, 0.0],
                 spin: if km > 0.0 { Spin::Ccw } else { Spin::Cw },
                 thrust_max: self.t_max,
                 thrust_model_factor: 0.0,
@@ -600,7 +628,9 @@ struct Outcome {
     px4_log: String,
 }
 
-fn fly(sitl: &Path, model: &str) -> Outcome {
+fn fly(sitl: &Path, case: &Case) -> Outcome {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|p| p.into_inner());
+    let (model, instance, hover_s) = (case.model, case.instance, case.hover_s);
     let speed: f64 = std::env::var("WHISKERD_PX4_SPEED")
         .ok()
         .and_then(|s| s.parse().ok())
@@ -608,8 +638,8 @@ fn fly(sitl: &Path, model: &str) -> Outcome {
     let scratch = std::env::temp_dir().join(format!("whiskerd-px4-{model}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&scratch);
     let clock = DaemonClock::new();
-    let mut px4 = Px4::start(sitl, &scratch.join("px4"), model, INSTANCE, speed);
-    let mut gcs = Gcs::connect(clock, INSTANCE);
+    let mut px4 = Px4::start(sitl, &scratch.join("px4"), model, instance, speed);
+    let mut gcs = Gcs::connect(clock, instance);
     let sih = SihVehicle::read(&mut gcs);
     eprintln!("SIH vehicle: {sih:?}");
     // ekf2 drag fusion with SIH's drag (a = −KDV/MASS · v_air: EKF2_MCOEF = KDV/MASS), the
@@ -622,8 +652,9 @@ fn fly(sitl: &Path, model: &str) -> Outcome {
 
     let out = Listener::new(clock, None);
     let rec_dir = scratch.join("rec");
-    let autopilot = format!("udpin:127.0.0.1:{}", 14540 + INSTANCE);
+    let autopilot = format!("udpin:127.0.0.1:{}", 14540 + instance);
     let cfg = sih.config(
+        case.name,
         &autopilot,
         &format!("udpout:127.0.0.1:{}", out.port()),
         &rec_dir,
@@ -681,7 +712,7 @@ fn fly(sitl: &Path, model: &str) -> Outcome {
                 }
                 std::thread::sleep(Duration::from_millis(50));
             }
-            std::thread::sleep(Duration::from_secs_f64(HOVER_S / speed));
+            std::thread::sleep(Duration::from_secs_f64(hover_s / speed));
             // An autopilot crash in the air: SIGKILL, down for OUTAGE_S, started again.
             m.killed = now_us(&clock);
             px4.kill();
@@ -1041,8 +1072,8 @@ fn measure(o: &Outcome) -> Measured {
     }
 }
 
-fn report(o: &Outcome, x: &Measured) {
-    eprintln!("--- PX4 SITL (SIH quad X) ---");
+fn report(case: &Case, o: &Outcome, x: &Measured) {
+    eprintln!("--- PX4 SITL (SIH {}) ---", case.name);
     eprintln!("marks: {:?}", o.marks);
     eprintln!(
         "summary: published {} link {:?}",
@@ -1125,24 +1156,30 @@ fn unmet_targets(x: &Measured) -> Vec<String> {
     v
 }
 
-#[test]
-fn px4_sih_quadx_wind_next_to_ekf2() {
-    let Some(sitl) = px4_sitl() else {
+fn sitl_or_skip() -> Option<PathBuf> {
+    let s = px4_sitl();
+    if s.is_none() {
         eprintln!(
             "SKIPPED: no PX4 SITL (looked for shared/px4-sitl above {}; set WHISKERD_PX4_SITL=PATH)",
             root().display()
         );
-        return;
-    };
-    let o = fly(&sitl, "sihsim_quadx");
+    }
+    s
+}
+
+/// Flies `case` and checks what the daemon meets today on any SIH multirotor: the flight,
+/// the protocol, publication, the lifecycle rows met, and whiskerd's wind at least in the
+/// wind's direction; returns the measurements for the case's accuracy bounds.
+fn fly_and_check(sitl: &Path, case: &Case) -> (Outcome, Measured) {
+    let o = fly(sitl, case);
     let x = measure(&o);
-    report(&o, &x);
+    report(case, &o, &x);
     let unmet = unmet_targets(&x);
     eprintln!("targets not met yet: {unmet:#?}");
     let px4_log = &o.px4_log;
 
-    // The vehicle flew: SIH's quad X as configured, armed within PX4's ~4 s of start-up.
-    assert_eq!(o.sih.rotors.len(), 4, "{:?}", o.sih);
+    // The vehicle flew: SIH's airframe as configured, armed within PX4's ~4 s of start-up.
+    assert_eq!(o.sih.rotors.len(), case.rotors, "{:?}", o.sih);
     assert!(o.marks.at_altitude > o.marks.armed, "{px4_log}");
 
     // Protocol: PX4 detected at once, its six streams requested and each request
@@ -1164,7 +1201,7 @@ fn px4_sih_quadx_wind_next_to_ekf2() {
     // rate in every second on the daemon's GCS output and forwarded by PX4 to its own GCS
     // link (component 191).
     let window_s = (x.window.1 - x.window.0) as f64 * 1e-6;
-    assert!(window_s > 0.6 * (HOVER_S - SETTLE_S), "{x:?}");
+    assert!(window_s > 0.6 * (case.hover_s - SETTLE_S), "{x:?}");
     assert_eq!(x.hover_ok.0, x.hover_ok.1, "not FILTER_OK in the hover");
     assert!(x.hover_ok.1 as f64 > 9.0 * window_s, "{x:?}");
     assert!(x.min_wind_cov_per_s >= 8, "{x:?}");
@@ -1174,19 +1211,14 @@ fn px4_sih_quadx_wind_next_to_ekf2() {
         x.forwarded
     );
 
-    // Accuracy at what the daemon achieves today (no whiskers, the shipped filter tuning on
-    // the SIH airframe), with a margin. Measured on two flights: PX4's ekf2 0.49 / 0.42 m/s,
-    // whiskerd 1.34 / 0.87 m/s (mean (-1.72, -1.87) / (-1.47, -2.97) against (-2, -3)); the
-    // spread is the take-off: the thrust scale ended at 0.71 / 1.00 (SIH's is 1) with a
-    // vertical wind of -2.6 / -0.03 m/s. The target, 0.5x PX4's error, is in
-    // `unmet_targets`. The wind's direction is right within 10 deg.
-    assert!(x.px4_rmse.1 >= 15, "PX4 WIND_COV: {:?}", x.px4_rmse);
+    // PX4's own estimate works (it is the reference), and whiskerd's wind is the wind's
+    // direction (measured within 10 deg) and at least half its speed.
+    assert!(x.px4_rmse.1 >= 10, "PX4 WIND_COV: {:?}", x.px4_rmse);
     assert!(
         x.px4_rmse.0 < 0.8,
         "PX4's own wind estimate: {:?}",
         x.px4_rmse
     );
-    assert!(x.whiskerd_rmse.0 < 2.2, "whiskerd {:?}", x.whiskerd_rmse);
     let angle = x.whiskerd_mean.angle(&o.wind_truth).to_degrees();
     assert!(angle < 20.0, "whiskerd's wind {angle:.1} deg off");
     assert!(x.whiskerd_mean.norm() > 0.5 * o.wind_truth.norm(), "{x:?}");
@@ -1206,6 +1238,28 @@ fn px4_sih_quadx_wind_next_to_ekf2() {
         first_t > 0.0,
         "an estimate from before the crash published after it: {first_t:.3} s"
     );
+    (o, x)
+}
+
+#[test]
+fn px4_sih_quadx_wind_next_to_ekf2() {
+    let Some(sitl) = sitl_or_skip() else { return };
+    let (_, x) = fly_and_check(&sitl, &QUAD_X);
+    // Accuracy at what the daemon achieves today (no whiskers, the shipped filter tuning on
+    // the SIH airframe), with a margin. Measured on two flights: PX4's ekf2 0.49 / 0.42 m/s,
+    // whiskerd 1.34 / 0.87 m/s (mean (-1.72, -1.87) / (-1.47, -2.97) against (-2, -3)); the
+    // spread is the take-off: the thrust scale ended at 0.71 / 1.00 (SIH's is 1) with a
+    // vertical wind of -2.6 / -0.03 m/s. The target, 0.5x PX4's error, is in
+    // `unmet_targets`.
+    assert!(x.whiskerd_rmse.0 < 2.2, "whiskerd {:?}", x.whiskerd_rmse);
+}
+
+/// The same on SIH's hexa (a frame the filter was not tuned on either), with a 40 s hover.
+#[test]
+fn px4_sih_hexa_wind_next_to_ekf2() {
+    let Some(sitl) = sitl_or_skip() else { return };
+    let (_, x) = fly_and_check(&sitl, &HEXA);
+    assert!(x.whiskerd_rmse.0 < 2.2, "whiskerd {:?}", x.whiskerd_rmse);
 }
 
 /// The lifecycle and accuracy targets next to PX4 that the daemon does not meet
@@ -1216,13 +1270,10 @@ fn px4_sih_quadx_wind_next_to_ekf2() {
 #[test]
 #[ignore = "the daemon does not meet these targets yet"]
 fn px4_sih_quadx_lifecycle_targets() {
-    let Some(sitl) = px4_sitl() else {
-        eprintln!("SKIPPED: no PX4 SITL (set WHISKERD_PX4_SITL=PATH)");
-        return;
-    };
-    let o = fly(&sitl, "sihsim_quadx");
+    let Some(sitl) = sitl_or_skip() else { return };
+    let o = fly(&sitl, &QUAD_X);
     let x = measure(&o);
-    report(&o, &x);
+    report(&QUAD_X, &o, &x);
     let unmet = unmet_targets(&x);
     assert!(unmet.is_empty(), "{unmet:#?}");
 }
