@@ -8,7 +8,8 @@ const USAGE: &str = "usage: whiskerd run --config FILE | replay FILE.tlog... [--
              | ablate FILE.tlog... [--config FILE] [--no-ground-zero]\n       \
              | sysid drag|whiskers|thrust FILE.tlog... [--config FILE] [--write-config OUT] [--thrust-scale S]\n       \
              | export FILE.tlog --csv DIR | check-config FILE | sensors --config FILE | calibrate --config FILE [--out FILE]\n       \
-             | configure --from-autopilot URL --out FILE [--base FILE] [--mass KG] [--timeout S]";
+             | configure --from-autopilot URL --out FILE [--base FILE] [--mass KG] [--timeout S]\n       \
+             | --version";
 
 /// `whiskerd --help` prints [`USAGE`]; errors print their cause chain ([`whiskerd::cli`]).
 fn main() -> std::process::ExitCode {
@@ -21,6 +22,10 @@ fn main() -> std::process::ExitCode {
 /// The command named by `args[1]`.
 fn run(args: &[String]) -> anyhow::Result<()> {
     match args.get(1).map(String::as_str) {
+        Some("--version" | "-V") => {
+            println!("whiskerd {}", env!("CARGO_PKG_VERSION"));
+            Ok(())
+        }
         Some("check-config") => {
             let path = args.get(2).context("usage: whiskerd check-config FILE")?;
             let cfg = whiskerd::config::Config::load(path)?;
