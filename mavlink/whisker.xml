@@ -95,6 +95,12 @@
       <entry value="32768" name="AIRFLOW_HEALTH_SENSOR_7_FAILED">
         <description>Whisker sensor 7 failed.</description>
       </entry>
+      <entry value="65536" name="AIRFLOW_HEALTH_ON_GROUND">
+        <description>The vehicle is on the ground: the ground's support force is not drag, so the wind is held and the interaction force carries the support. Not an estimate of the air.</description>
+      </entry>
+      <entry value="131072" name="AIRFLOW_HEALTH_LATE">
+        <description>The estimate is older than the output delay allows when published (its inputs were interrupted): not fresh.</description>
+      </entry>
     </enum>
   </enums>
   <messages>

@@ -2,10 +2,10 @@
 //! with the configured densities; uniform wind, so `filter.wind_gradient = 0`): NEES of the error state and NIS of each update type,
 //! averaged over Monte-Carlo runs, fall inside two-sided 95 % chi-square bounds.
 //!
-//! The synthetic vehicle hovers at a constant height, so the thrust scale is never adapted
-//! (adaptation waits for a climb, `filter.thrust_scale.min_height`): it stays the known
-//! constant it is in the truth (error exactly 0), and the NEES has N_ERR − 1 = 18 degrees
-//! of freedom.
+//! The thrust scale is not adapted here (`filter.thrust_scale.adapt = false`): it stays
+//! the known constant it is in the truth (error exactly 0), and the NEES has N_ERR − 1
+//! degrees of freedom. (Its no-vertical-touch prior is not a model of this world, which
+//! has a random-walk touch in every axis.)
 
 use nalgebra::Vector3;
 use whiskerd::config::Config;
@@ -26,6 +26,7 @@ fn nees_and_nis_are_consistent() {
     // The synthetic wind is uniform: no representativeness error at the whiskers, so the
     // filter consistent with this world has none either.
     cfg.filter.wind_gradient = 0.0;
+    cfg.filter.thrust_scale.adapt = false;
     let n_checks = ((DURATION_US - FIRST_CHECK_US) / CHECK_EVERY_US + 1) as usize;
     let mut nees_sum = vec![0.0; n_checks];
     // Output NEES (3-dof each): f_drag_w, f_ext_w, v_air_b, whose covariances come through

@@ -470,7 +470,14 @@ pub async fn run(
     let clock = ctx.clock;
     let pipeline = crate::pipeline::pipeline_for(&cfg, &ctx.offsets)?;
     if dc.whisker_source == WhiskerSource::None {
-        tracing::warn!("no whiskers: wind and interaction force are not separable");
+        if dc.assume_no_touch {
+            tracing::warn!(
+                "no whiskers: assuming no interaction force, horizontal wind from the drag \
+                 model alone, vertical wind held"
+            );
+        } else {
+            tracing::warn!("no whiskers: wind and interaction force are not separable");
+        }
     }
     let recorder = open_recording(&cfg, &ctx)?;
     // Outputs need parsed endpoints before anything starts.

@@ -131,6 +131,45 @@ impl Source {
     }
 }
 
+/// Process-noise density of the interaction force on the ground, per newton of weight
+/// \[1/√s\]: the support force rises from zero to the weight within about a second of
+/// spool-up or touchdown.
+pub const GROUND_TOUCH_SIGMA_PER_WEIGHT: f64 = 1.0;
+
+/// σ \[m/s\] of the vertical wind while no whisker sees the airflow: it is held at its
+/// mean (a vertical wind and a thrust-scale error look alike in hover) and assumed known
+/// to this, as the stock autopilots assume no vertical wind at all.
+pub const UNOBSERVED_VERTICAL_WIND_SIGMA: f64 = 0.3;
+
+/// Scales row and column `k` of `p` so that its variance is at most `var` (a congruence
+/// with a diagonal matrix: `p` stays positive definite, correlations are kept).
+fn assume_variance_at_most(p: &mut Covariance, k: usize, var: f64) {
+    let v = p[(k, k)];
+    if v > var {
+        let f = (var / v).sqrt();
+        for j in 0..N_ERR {
+            p[(k, j)] *= f;
+            p[(j, k)] *= f;
+        }
+    }
+}
+
+/// What a [`WindForceFilter::reset`] keeps for the next start: the thrust scale (a
+/// property of the vehicle, which an input gap or a numerical failure says nothing about)
+/// and the wind's mean (its covariance restarts from the prior).
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Carry {
+    thrust_scale: f64,
+    thrust_scale_var: f64,
+    adapted: bool,
+    v_wind_w: Vector3<f64>,
+}
+
+/// The thrust scales a reset carries over; outside, the configured initial value.
+const CARRIED_THRUST_SCALE: std::ops::RangeInclusive<f64> = 0.3..=3.0;
+/// The largest wind \[m/s\] a reset carries over.
+const CARRIED_WIND_MAX: f64 = 40.0;
+
 /// Whether the thrust scale is adapted now (issue 7; see [`ThrustScaleConfig`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct ThrustScaleMode {
@@ -150,10 +189,12 @@ pub(crate) struct ThrustScaleMode {
     /// Adaptation has started since the filter started (until then s is the configured
     /// constant, of negligible variance).
     pub(crate) started: bool,
-    /// Down position where the filter started \[m\] (take-off reference).
+    /// Down position of the ground \[m\] (take-off reference): where the thrust was last
+    /// below half the weight, or where the filter started.
     pub(crate) start_down: f64,
-    /// Airborne: has climbed `min_height` above the start, and the thrust has not dropped
-    /// below half the weight since (landed).
+    /// Airborne: the thrust is at least half the weight and the vehicle has climbed
+    /// `min_height` above the ground reference since the thrust was last below that
+    /// (landed), or the filter started with that thrust (an in-air start).
     pub(crate) airborne: bool,
 }
 
@@ -176,13 +217,13 @@ impl ThrustScaleMode {
         }
     }
 
-    fn restart(&mut self, start_down: f64) {
+    fn restart(&mut self, start_down: f64, airborne: bool) {
         self.adapting = false;
         self.quiet_since_us = None;
         self.contact_seen = false;
         self.started = false;
         self.start_down = start_down;
-        self.airborne = false;
+        self.airborne = airborne;
     }
 }
 
@@ -227,6 +268,7 @@ pub struct WindForceFilter {
     pub(crate) odometry_gated_in_a_row: u32,
     pub(crate) whiskers_gated_in_a_row: u32,
     sigma: [State; N_SIGMA],
+    carry: Option<Carry>,
 }
 
 impl WindForceFilter {
@@ -310,26 +352,38 @@ impl WindForceFilter {
             odometry_gated_in_a_row: 0,
             whiskers_gated_in_a_row: 0,
             sigma: [State::default(); N_SIGMA],
+            carry: None,
         })
     }
 
     /// Starts the filter at `t_us` from an odometry sample: kinematics from the sample,
     /// f_touch = 0, v_wind = 0 (still air, no contact), covariance from the odometry noise
-    /// and `filter.p0_*`. The held control input is kept (hover thrust after `new`).
+    /// and `filter.p0_*`. After a [`Self::reset`] the thrust scale (with its variance, once
+    /// it has adapted) and the wind's mean are those before it. The held control input is
+    /// kept (hover thrust after `new`); a start with at least half the weight in thrust is
+    /// an in-air start.
     pub fn initialize(&mut self, t_us: u64, odom: &Odometry) -> Result<(), EstimatorError> {
         let q = validate_odometry(odom)?;
+        let carry = self.carry.take();
+        let thrust_scale = carry.map_or(self.thrust_mode.initial, |c| c.thrust_scale);
         self.x = State {
             p_w: odom.p_w,
             q_wb: q,
             v_w: odom.v_w,
             omega_b: odom.omega_b,
             f_touch_w: Vector3::zeros(),
-            v_wind_w: Vector3::zeros(),
-            thrust_scale: self.thrust_mode.initial,
+            v_wind_w: carry.map_or(Vector3::zeros(), |c| c.v_wind_w),
+            thrust_scale,
             wind_falloff: 0.0,
         };
         self.p = Covariance::from_diagonal(&self.p0);
-        self.thrust_mode.restart(odom.p_w.z);
+        let weight = self.process.body.mass * self.process.body.gravity;
+        let in_air = self.last_u.f_cmd * thrust_scale >= 0.5 * weight;
+        self.thrust_mode.restart(odom.p_w.z, in_air);
+        if let Some(c) = carry.filter(|c| c.adapted) {
+            self.thrust_mode.started = true;
+            self.p[(idx::THRUST_SCALE, idx::THRUST_SCALE)] = c.thrust_scale_var;
+        }
         self.t_us = t_us;
         self.last_separating_fusion_us = None;
         self.odometry_gated_in_a_row = 0;
@@ -340,8 +394,24 @@ impl WindForceFilter {
 
     /// Forgets the state (keeps the counters): the filter is
     /// [`FilterStatus::Uninitialized`] until the next odometry sample or
-    /// [`Self::initialize`]. The way out of [`FilterStatus::Diverged`].
+    /// [`Self::initialize`]. The way out of [`FilterStatus::Diverged`]. A finite thrust
+    /// scale and wind are kept for the next start (see [`Self::initialize`]).
     pub fn reset(&mut self) {
+        let x = &self.x;
+        let k = idx::THRUST_SCALE;
+        if self.status != FilterStatus::Uninitialized
+            && x.is_finite()
+            && self.p[(k, k)].is_finite()
+            && CARRIED_THRUST_SCALE.contains(&x.thrust_scale)
+            && x.v_wind_w.norm() <= CARRIED_WIND_MAX
+        {
+            self.carry = Some(Carry {
+                thrust_scale: x.thrust_scale,
+                thrust_scale_var: self.p[(k, k)].max(0.0),
+                adapted: self.thrust_mode.started,
+                v_wind_w: x.v_wind_w,
+            });
+        }
         self.status = FilterStatus::Uninitialized;
         self.x = State::default();
         self.p = Covariance::from_diagonal(&self.p0);
@@ -576,7 +646,11 @@ impl WindForceFilter {
             dev.set_row(col, &d.transpose());
         }
         let n_rot = front;
-        let falloff_adapting = self.wind_falloff_adapting();
+        let held = self.held_states();
+        let airborne = self.thrust_mode.airborne;
+        let ground_touch_q =
+            (GROUND_TOUCH_SIGMA_PER_WEIGHT * self.process.body.mass * self.process.body.gravity)
+                .powi(2);
         let w = &self.weights;
         let mean = sum * w.wi;
         let k_mean = w.wc0 + N_OUTER as f64 * w.wi - 2.0;
@@ -592,11 +666,22 @@ impl WindForceFilter {
                 p[(r, c)] = v;
                 p[(c, r)] = v;
             }
-            let held = (c == idx::THRUST_SCALE && !self.thrust_mode.adapting)
-                || (c == idx::WIND_FALLOFF && !falloff_adapting);
-            if !held {
-                p[(c, c)] += self.q_density[c] * dt;
+            let touch = (idx::F_TOUCH..idx::F_TOUCH + 3).contains(&c);
+            if !held[c] {
+                let q = if touch && !airborne {
+                    self.q_density[c].max(ground_touch_q)
+                } else {
+                    self.q_density[c]
+                };
+                p[(c, c)] += q * dt;
             }
+        }
+        if airborne && !self.vertical_wind_observable() {
+            assume_variance_at_most(
+                &mut p,
+                idx::V_WIND + 2,
+                UNOBSERVED_VERTICAL_WIND_SIGMA.powi(2),
+            );
         }
         let x = center.boxplus(&mean);
         if !x.is_finite() || !all_finite(p.as_slice()) {
@@ -714,16 +799,19 @@ impl WindForceFilter {
                 p[(c, r)] = v;
             }
         }
-        // Held thrust scale / wind fall-off: the Schmidt ("consider") update with a zero
-        // gain row for it — its mean and variance stay, its cross-covariances are updated —
-        // which is the Joseph form at that gain, so P stays positive definite.
-        for (s, held) in [
-            (idx::THRUST_SCALE, !self.thrust_mode.adapting),
-            (idx::WIND_FALLOFF, !self.wind_falloff_adapting()),
-        ] {
-            if held {
-                dx[s] = 0.0;
-                p[(s, s)] = self.p[(s, s)];
+        // Held states ([`Self::held_states`]): the Schmidt ("consider") update with zero
+        // gain rows for them — their means and their covariance block stay, their
+        // cross-covariances with the others are updated — which is the Joseph form at that
+        // gain, so P stays positive definite.
+        let held = self.held_states();
+        for r in 0..N_ERR {
+            if held[r] {
+                dx[r] = 0.0;
+                for c in 0..N_ERR {
+                    if held[c] {
+                        p[(r, c)] = self.p[(r, c)];
+                    }
+                }
             }
         }
         let x = self.x.boxplus(&dx);
@@ -746,46 +834,67 @@ impl WindForceFilter {
         self.thrust_mode.adapting
     }
 
-    /// Whether the wind's fall-off is being adapted now (issue 7): it is estimated
-    /// (`filter.wind_falloff.estimate`) and the wind estimate is at least
+    /// Whether the wind's fall-off is being adapted now: it is estimated
+    /// (`filter.wind_falloff.estimate`), the whiskers see the airflow (only they observe
+    /// it: [`Self::vertical_wind_observable`]) and the wind estimate is at least
     /// `filter.wind_falloff.min_wind`. In weaker wind the fall-off is barely seen (it scales
     /// the wind), and what the whiskers' model errors in fast flight leave in the wind
     /// estimate would be booked as fall-off: k is held (no process noise, no update) and
     /// adapts again when the wind returns.
     pub fn wind_falloff_adapting(&self) -> bool {
-        self.process.spread.is_some() && self.x.v_wind_w.norm() >= self.falloff_min_wind
+        self.process.spread.is_some()
+            && self.vertical_wind_observable()
+            && self.x.v_wind_w.norm() >= self.falloff_min_wind
     }
 
-    /// Decides whether the thrust scale adapts from now on (called at every odometry
-    /// update): adaptation is configured, the vehicle is airborne (it has climbed
-    /// `min_height` above where the filter started and the thrust has not dropped below half
-    /// the weight since), the horizontal touch estimate is below `touch_threshold`, and
-    /// after a contact that has held for `resume_after`.
+    /// Updates the flight phase and decides whether the thrust scale adapts from now on
+    /// (called at every odometry update).
+    ///
+    /// On the ground (the thrust below half the weight, or not yet `min_height` above where
+    /// it was) the ground's support force is an unknown external force: the interaction
+    /// force takes it (with [`GROUND_TOUCH_SIGMA_PER_WEIGHT`] process noise), the wind is held,
+    /// and the estimate says so ([`Estimate::airborne`]). At take-off the interaction force
+    /// restarts from its prior and the wind's covariance from `filter.p0_v_wind` (mean kept).
+    ///
+    /// The thrust scale adapts while airborne (an in-air start counts: no climb is needed),
+    /// the horizontal touch estimate is below `touch_threshold`, and after a contact that
+    /// has held for `resume_after`.
     pub(crate) fn update_thrust_scale_mode(&mut self) {
+        let weight = self.process.body.mass * self.process.body.gravity;
+        let z = self.x.p_w.z;
+        let low_thrust = self.last_u.f_cmd * self.x.thrust_scale < 0.5 * weight;
+        let m = &mut self.thrust_mode;
+        let was_airborne = m.airborne;
+        if low_thrust {
+            m.airborne = false;
+            m.start_down = z;
+        } else if !m.airborne && m.start_down - z >= m.min_height {
+            m.airborne = true;
+        }
+        if m.airborne && !was_airborne {
+            self.take_off();
+        }
         let m = &mut self.thrust_mode;
         if !m.cfg_adapt {
             m.adapting = false;
             return;
         }
         let f = self.x.f_touch_w;
-        let weight = self.process.body.mass * self.process.body.gravity;
-        if self.last_u.f_cmd * self.x.thrust_scale < 0.5 * weight {
-            m.airborne = false;
-        } else if m.start_down - self.x.p_w.z >= m.min_height {
-            m.airborne = true;
-        }
         let airborne = m.airborne;
-        let quiet = airborne && f.x.hypot(f.y) < m.touch_threshold;
+        // A horizontal touch counts as a contact once it is known better than the
+        // threshold (not while the touch still converges after a start or a take-off).
+        let k = idx::F_TOUCH;
+        let sigma_h = (self.p[(k, k)] + self.p[(k + 1, k + 1)]).max(0.0).sqrt();
+        let quiet =
+            airborne && (f.x.hypot(f.y) < m.touch_threshold || sigma_h >= m.touch_threshold);
         if quiet {
             let since = *m.quiet_since_us.get_or_insert(self.t_us);
             m.adapting = !m.contact_seen || self.t_us.saturating_sub(since) >= m.resume_after_us;
             if m.adapting && !m.started {
                 // First adaptation: from the configured constant to an uncertain state.
                 m.started = true;
-                let k = idx::THRUST_SCALE;
-                self.p.row_mut(k).fill(0.0);
-                self.p.column_mut(k).fill(0.0);
-                self.p[(k, k)] = m.p0_var;
+                let v = m.p0_var;
+                self.restart_block(idx::THRUST_SCALE, 1, v);
             }
         } else {
             if airborne && m.adapting {
@@ -794,6 +903,54 @@ impl WindForceFilter {
             m.quiet_since_us = None;
             m.adapting = false;
         }
+    }
+
+    /// Lift-off: what the ground's support force left in the interaction force goes, and
+    /// the wind (held on the ground) becomes as uncertain as at the start.
+    fn take_off(&mut self) {
+        self.x.f_touch_w = Vector3::zeros();
+        self.restart_block(idx::F_TOUCH, 3, self.p0[idx::F_TOUCH]);
+        for k in 0..3 {
+            let v = self.p0[idx::V_WIND + k];
+            self.restart_block(idx::V_WIND + k, 1, v);
+        }
+        tracing::debug!(t_us = self.t_us, "take-off: interaction force restarted");
+    }
+
+    /// Rows and columns `start..start + len` of P cleared, variance `var` on the diagonal.
+    fn restart_block(&mut self, start: usize, len: usize, var: f64) {
+        for k in start..start + len {
+            self.p.row_mut(k).fill(0.0);
+            self.p.column_mut(k).fill(0.0);
+            self.p[(k, k)] = var;
+        }
+    }
+
+    /// Whether the vehicle is airborne (see [`Self::update_thrust_scale_mode`]).
+    pub fn airborne(&self) -> bool {
+        self.thrust_mode.airborne
+    }
+
+    /// Whether the vertical wind is observable now: a whisker or airflow update was fused
+    /// within `filter.separable_timeout` while airborne. Without the whiskers a vertical
+    /// wind and a thrust-scale error look alike in hover, so the vertical wind is then held.
+    pub fn vertical_wind_observable(&self) -> bool {
+        self.thrust_mode.airborne && self.separable()
+    }
+
+    /// The error-state components held now (Schmidt: no process noise, zero gain):
+    /// the thrust scale unless it adapts, the fall-off unless it adapts, the wind on the
+    /// ground, the vertical wind unless it is observable.
+    pub(crate) fn held_states(&self) -> [bool; N_ERR] {
+        let mut h = [false; N_ERR];
+        h[idx::THRUST_SCALE] = !self.thrust_mode.adapting;
+        h[idx::WIND_FALLOFF] = !self.wind_falloff_adapting();
+        let airborne = self.thrust_mode.airborne;
+        for k in 0..2 {
+            h[idx::V_WIND + k] = !airborne;
+        }
+        h[idx::V_WIND + 2] = !self.vertical_wind_observable();
+        h
     }
 
     /// While the thrust scale adapts: the prior "no vertical touch", `f_touch_w.z = 0`

@@ -73,10 +73,14 @@ impl WindForceFilter {
                     return Ok(UpdateOutcome::KinematicsReset { nis });
                 }
             }
-            _ => self.odometry_gated_in_a_row = 0,
+            _ => {
+                self.odometry_gated_in_a_row = 0;
+                // The flight phase and the no-vertical-touch prior follow fused odometry
+                // only (a gated sample leaves the state alone).
+                self.update_thrust_scale_mode();
+                self.no_touch_update()?;
+            }
         }
-        self.update_thrust_scale_mode();
-        self.no_touch_update()?;
         Ok(out)
     }
 

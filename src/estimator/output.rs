@@ -134,6 +134,7 @@ impl WindForceFilter {
             f_drag_w: f_drag,
             f_ext_w: f_ext,
             wind_touch_separable: status == FilterStatus::Running && self.separable(),
+            airborne: self.thrust_mode.airborne,
             p_w: x.p_w,
             q_wb: x.q_wb,
             v_w: x.v_w,

@@ -159,6 +159,10 @@ pub struct Estimate {
     /// was fused within `filter.separable_timeout`. When false only `f_ext_w` is
     /// meaningful.
     pub wind_touch_separable: bool,
+    /// Whether the vehicle is airborne. On the ground the support force is not drag: the
+    /// wind is held and the interaction force takes the support (see the filter's flight
+    /// phase), so neither is an estimate of the air.
+    pub airborne: bool,
     /// Position \[m\] (NED).
     pub p_w: Vector3<f64>,
     /// Attitude (body → world).

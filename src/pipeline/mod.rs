@@ -56,6 +56,11 @@ use nalgebra::Vector2;
 /// Prior σ [N] and process-noise density [N/√s] of f_touch in no-touch mode.
 pub const NO_TOUCH_SIGMA: f64 = 1e-3;
 
+/// An estimate is late ([`health::LATE`]) when it is emitted more than the reorder window
+/// plus the larger of the output period and this [µs] behind the arrival timeline: its
+/// inputs were interrupted, it is not fresh.
+pub const LATE_MARGIN_US: u64 = 200_000;
+
 /// Why the pipeline cannot be built.
 #[derive(Debug, thiserror::Error)]
 pub enum PipelineError {
@@ -98,6 +103,10 @@ struct Settings {
     whiskers_timeout_us: u64,
     whisker_source: WhiskerSource,
     assume_no_touch: bool,
+    /// The reorder window [µs].
+    window_us: u64,
+    /// An estimate emitted more than this behind the arrival timeline is late [µs].
+    late_after_us: u64,
 }
 
 /// The estimator pipeline.
@@ -184,6 +193,8 @@ impl Pipeline {
                 whiskers_timeout_us: us(d.whiskers_timeout_s),
                 whisker_source: d.whisker_source,
                 assume_no_touch: d.assume_no_touch,
+                window_us: d.reorder_window_us(),
+                late_after_us: d.reorder_window_us() + d.output_period_us().max(LATE_MARGIN_US),
             },
             filter,
             rotors,
@@ -282,16 +293,27 @@ impl Pipeline {
                 );
             }
         }
-        while let Some(i) = self.reorder.pop_ready() {
-            self.process(i);
-        }
+        self.release();
     }
 
     /// Moves the arrival timeline without an input (processes what became ready).
     pub fn advance(&mut self, arrival_us: u64) {
         self.reorder.advance(arrival_us);
+        self.release();
+    }
+
+    /// Processes every input whose window has passed, then emits the output ticks the
+    /// window has passed too: no input can change them any more (an input older than the
+    /// window is refused), so an estimate goes out even while the inputs are silent — with
+    /// the stale bits of what is missing — at every advance of the arrival timeline.
+    fn release(&mut self) {
         while let Some(i) = self.reorder.pop_ready() {
             self.process(i);
+        }
+        if self.start_us.is_some() {
+            if let Some(t) = self.reorder.watermark().checked_sub(self.s.window_us) {
+                self.ticks_until(t);
+            }
         }
     }
 
@@ -530,7 +552,15 @@ impl Pipeline {
         if Self::stale(self.last_imu_us, t, self.s.imu_timeout_us) {
             h |= health::IMU_STALE;
         }
-        if self.usable() && est.status == FilterStatus::Running && !odo && !mot {
+        let running = self.usable() && est.status == FilterStatus::Running;
+        if running && !est.airborne {
+            h |= health::ON_GROUND;
+        }
+        let late = self.reorder.watermark().saturating_sub(t) > self.s.late_after_us;
+        if late {
+            h |= health::LATE;
+        }
+        if running && est.airborne && !odo && !mot && !late {
             h |= health::FILTER_OK;
         }
         let separable = h & health::FILTER_OK != 0 && est.wind_touch_separable;
@@ -608,6 +638,8 @@ impl Pipeline {
     }
 }
 
+#[cfg(test)]
+mod lifecycle_tests;
 #[cfg(test)]
 mod lstm_tests;
 #[cfg(test)]

@@ -91,16 +91,29 @@ impl Publisher {
                 self.text.build(sev, &text)
             }
             Output::Health { old, new, .. } => {
-                let mask = !(health::CONTACT | health::RESET);
+                // FILTER_OK is good news; every other bit is a problem (or, ON_GROUND, a
+                // phase). CONTACT and RESET have messages of their own.
+                let ok = health::FILTER_OK;
+                let mask = !(health::CONTACT | health::RESET | ok);
                 let (set, cleared) = ((new & !old) & mask, (old & !new) & mask);
                 let mut parts = Vec::new();
+                if old & ok != 0 && new & ok == 0 {
+                    parts.push("estimate not valid".to_string());
+                }
+                if old & ok == 0 && new & ok != 0 {
+                    parts.push("estimate valid".to_string());
+                }
                 if set != 0 {
                     parts.push(health::describe(set));
                 }
                 if cleared != 0 {
                     parts.push(format!("recovered: {}", health::describe(cleared)));
                 }
-                let sev = if set & !health::FILTER_OK != 0 || cleared & health::FILTER_OK != 0 {
+                if parts.is_empty() {
+                    return Vec::new();
+                }
+                let problem = set & !health::ON_GROUND != 0 || (old & ok != 0 && new & ok == 0);
+                let sev = if problem {
                     d::MavSeverity::MAV_SEVERITY_WARNING
                 } else {
                     d::MavSeverity::MAV_SEVERITY_INFO
@@ -109,5 +122,69 @@ impl Publisher {
                     .build(sev, &format!("whiskerd: {}", parts.join("; ")))
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The STATUSTEXT of a health change: its severity and its whole text.
+    fn text_of(old: u32, new: u32) -> (d::MavSeverity, String) {
+        let msgs = Publisher::new().messages(&Output::Health { t_us: 0, old, new });
+        let mut text = Vec::new();
+        let mut sev = None;
+        for m in msgs {
+            let MavMessage::STATUSTEXT(s) = m else {
+                panic!("not a STATUSTEXT: {m:?}")
+            };
+            sev = Some(s.severity);
+            text.extend(s.text.iter().take_while(|b| **b != 0));
+        }
+        (sev.unwrap(), String::from_utf8(text).unwrap())
+    }
+
+    #[test]
+    fn health_changes_say_what_was_lost_and_what_recovered() {
+        use d::MavSeverity::{MAV_SEVERITY_INFO as INFO, MAV_SEVERITY_WARNING as WARN};
+        let lost = health::ODOMETRY_STALE | health::MOTORS_STALE;
+        assert_eq!(
+            text_of(health::FILTER_OK, lost),
+            (
+                WARN,
+                "whiskerd: estimate not valid; odometry stale, motors stale".into()
+            )
+        );
+        assert_eq!(
+            text_of(lost, health::FILTER_OK),
+            (
+                INFO,
+                "whiskerd: estimate valid; recovered: odometry stale, motors stale".into()
+            )
+        );
+        // Landing is a phase, not a problem; taking off makes the estimate valid.
+        assert_eq!(
+            text_of(health::FILTER_OK, health::ON_GROUND),
+            (WARN, "whiskerd: estimate not valid; on the ground".into())
+        );
+        assert_eq!(
+            text_of(health::ON_GROUND, health::FILTER_OK),
+            (
+                INFO,
+                "whiskerd: estimate valid; recovered: on the ground".into()
+            )
+        );
+        assert_eq!(
+            text_of(0, health::ON_GROUND),
+            (INFO, "whiskerd: on the ground".into())
+        );
+        // Contact and reset have messages of their own.
+        assert!(Publisher::new()
+            .messages(&Output::Health {
+                t_us: 0,
+                old: health::FILTER_OK,
+                new: health::FILTER_OK | health::CONTACT
+            })
+            .is_empty());
     }
 }

@@ -46,6 +46,10 @@ pub mod health {
     pub const WHISKERS_STALE: u32 = 128;
     /// Sensor `i` (configuration order) failed: bit `SENSOR_0_FAILED << i`.
     pub const SENSOR_0_FAILED: u32 = 256;
+    /// On the ground: the support force is not drag (wind held, not an estimate of the air).
+    pub const ON_GROUND: u32 = 1 << 16;
+    /// Published later than its time by more than the output delay (inputs interrupted).
+    pub const LATE: u32 = 1 << 17;
 
     /// Human-readable names of the set bits (for STATUSTEXT and logs).
     pub fn describe(bits: u32) -> String {
@@ -57,6 +61,8 @@ pub mod health {
             (NOT_SEPARABLE, "wind/touch not separable"),
             (IMU_STALE, "imu stale"),
             (WHISKERS_STALE, "whiskers stale"),
+            (ON_GROUND, "on the ground"),
+            (LATE, "late"),
         ] {
             if bits & b != 0 {
                 out.push(name.to_string());
