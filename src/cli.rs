@@ -27,3 +27,16 @@ pub fn main<E: Display>(
         }
     }
 }
+
+/// An error and its causes on one line (`outer: inner: …`), as the command line prints
+/// them: for logs, where `%e` alone would drop the causes.
+pub fn chain(e: &dyn std::error::Error) -> String {
+    let mut out = e.to_string();
+    let mut cause = e.source();
+    while let Some(c) = cause {
+        out.push_str(": ");
+        out.push_str(&c.to_string());
+        cause = c.source();
+    }
+    out
+}

@@ -19,7 +19,7 @@ pub use daemon::{AirflowChoice, DaemonConfig, WhiskerSource};
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
     /// The file could not be read.
-    #[error("{file}: cannot read: {source}")]
+    #[error("{file}: cannot read")]
     Io {
         /// Path of the file.
         file: PathBuf,
@@ -476,10 +476,11 @@ impl Config {
     /// Reads, parses and validates a configuration file.
     pub fn load(path: impl AsRef<Path>) -> Result<Self, ConfigError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            file: path.to_path_buf(),
-            source,
-        })?;
+        let text = crate::input_file::read_to_string(path, crate::input_file::MAX_TEXT_BYTES)
+            .map_err(|source| ConfigError::Io {
+                file: path.to_path_buf(),
+                source,
+            })?;
         Self::from_toml_str(&text, path)
     }
 

@@ -11,6 +11,7 @@ pub mod config;
 pub mod daemon;
 pub mod dialect;
 pub mod estimator;
+pub mod input_file;
 pub mod link;
 pub mod lstm;
 pub mod model;

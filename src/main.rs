@@ -187,7 +187,7 @@ fn run_cmd(args: &[String]) -> anyhow::Result<()> {
     let cfg = whiskerd::config::Config::load(&path)?;
     let mut ctx = whiskerd::daemon::RunContext::new(Some(path.clone()));
     ctx.notifier = whiskerd::daemon::notify::Notifier::from_env().unwrap_or_else(|e| {
-        tracing::warn!(error = %e, "service notification disabled");
+        tracing::warn!(error = %whiskerd::cli::chain(&e), "service notification disabled");
         whiskerd::daemon::notify::Notifier::disabled()
     });
     ctx.offsets = whiskerd::sensor::cli::load_offsets(&cfg, &path)?;

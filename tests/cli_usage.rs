@@ -56,6 +56,12 @@ fn errors_are_one_chain_without_a_backtrace() {
     let stderr = String::from_utf8(out.stderr).unwrap();
     assert!(stderr.starts_with("whiskerd: error: "), "{stderr}");
     assert!(stderr.contains("/nonexistent/whiskerd.toml"), "{stderr}");
+    // The cause once, not repeated by its wrapper.
+    assert_eq!(
+        stderr.matches("No such file or directory").count(),
+        1,
+        "{stderr}"
+    );
     assert!(!stderr.contains("backtrace"), "{stderr}");
     assert_eq!(stderr.trim_end().lines().count(), 1, "{stderr}");
 }
@@ -72,4 +78,17 @@ fn version_prints_the_package_version() {
         );
         assert!(out.stderr.is_empty(), "{flag}");
     }
+}
+
+#[test]
+fn devices_and_huge_files_are_refused_at_once() {
+    // /dev/zero as a configuration, a model or a recording: refused before reading.
+    let out = whiskerd(&["check-config", "/dev/zero"]);
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = String::from_utf8(out.stderr).unwrap();
+    assert!(stderr.contains("not a regular file"), "{stderr}");
+    let out = whiskerd(&["export", "/dev/zero", "--csv", "/tmp/whiskerd-never"]);
+    assert_eq!(out.status.code(), Some(1));
+    let stderr = String::from_utf8(out.stderr).unwrap();
+    assert!(stderr.contains("not a regular file"), "{stderr}");
 }

@@ -73,7 +73,7 @@ pub enum DemoError {
     #[error(transparent)]
     Sampler(#[from] SamplerError),
     /// Sockets or threads.
-    #[error("{0}")]
+    #[error(transparent)]
     Io(#[from] std::io::Error),
 }
 

@@ -39,7 +39,7 @@ use whiskerd::config::{Config, ConfigError};
 #[derive(Debug, thiserror::Error)]
 pub enum ScenarioError {
     /// The file could not be read.
-    #[error("{file}: cannot read: {source}")]
+    #[error("{file}: cannot read")]
     Io {
         /// The scenario file.
         file: PathBuf,

@@ -50,16 +50,16 @@ use whiskerd::config::Config;
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
     /// A truth parameter is invalid.
-    #[error("truth vehicle: {0}")]
+    #[error("truth vehicle")]
     Params(#[from] ParamError),
     /// The rotor geometry cannot be mixed.
-    #[error("controller: {0}")]
+    #[error("controller")]
     Mixer(#[from] MixerError),
     /// The scenario is invalid.
     #[error("scenario: key `{0}`: {1}")]
     Scenario(String, String),
     /// The whisker sensors cannot be built.
-    #[error("whiskers: {0}")]
+    #[error("whiskers")]
     Whisker(#[from] WhiskerError),
 }
 

@@ -18,7 +18,7 @@ pub enum NotifyError {
     #[error("WATCHDOG_USEC=`{0}` is not a positive integer")]
     BadWatchdog(String),
     /// Creating the socket failed.
-    #[error("cannot create the notification socket: {0}")]
+    #[error("cannot create the notification socket")]
     Io(#[from] io::Error),
 }
 

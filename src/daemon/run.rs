@@ -45,7 +45,7 @@ use crate::sensor::sampler::{SamplerHandle, SystemTimebase, WhiskerEvent};
 #[derive(Debug, thiserror::Error)]
 pub enum DaemonError {
     /// A connection string does not parse.
-    #[error("{key}: {source}")]
+    #[error("{key}")]
     Endpoint {
         /// Configuration key.
         key: String,
@@ -56,7 +56,7 @@ pub enum DaemonError {
     #[error(transparent)]
     Pipeline(#[from] PipelineError),
     /// The recording cannot be written.
-    #[error("recording: {0}")]
+    #[error("recording")]
     Record(#[from] RecordError),
     /// A thread could not be started.
     #[error("cannot start a thread: {0}")]
@@ -288,7 +288,7 @@ impl Core {
 
     fn recording_failed(&mut self, e: RecordError) {
         if !self.record_failed {
-            tracing::error!(error = %e, "recording failed: the daemon goes on without it");
+            tracing::error!(error = %crate::cli::chain(&e), "recording failed: the daemon goes on without it");
         }
         self.record_failed = true;
         self.recorder = None;

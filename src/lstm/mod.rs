@@ -72,7 +72,7 @@ pub const MAX_SEQ_LEN: usize = 64;
 #[derive(Debug, thiserror::Error)]
 pub enum LstmError {
     /// The model file could not be read.
-    #[error("reading model file {path}: {source}")]
+    #[error("reading model file {path}")]
     Io {
         /// File.
         path: PathBuf,
@@ -374,10 +374,12 @@ impl LstmModel {
     /// Reads a model file.
     pub fn load(path: impl AsRef<Path>) -> Result<Self, LstmError> {
         let path = path.as_ref();
-        let bytes = std::fs::read(path).map_err(|source| LstmError::Io {
-            path: path.to_owned(),
-            source,
-        })?;
+        let bytes = crate::input_file::read(path, crate::input_file::MAX_MODEL_BYTES).map_err(
+            |source| LstmError::Io {
+                path: path.to_owned(),
+                source,
+            },
+        )?;
         Self::from_bytes(&bytes)
     }
 

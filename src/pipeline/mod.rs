@@ -74,7 +74,7 @@ pub enum PipelineError {
     #[error("daemon.airflow = \"lstm\" needs daemon.lstm_model")]
     NoLstmModel,
     /// The LSTM model file does not load.
-    #[error("LSTM model: {0}")]
+    #[error("LSTM model")]
     LstmModel(#[from] crate::lstm::LstmError),
     /// Offsets given for a different number of whiskers.
     #[error("{got} whisker offsets given, {want} whiskers configured")]

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
     /// An I/O operation on a recording file failed.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// The file (or directory) concerned.
         path: PathBuf,

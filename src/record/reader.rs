@@ -145,6 +145,7 @@ impl TlogReader<BufReader<File>> {
     /// Opens a `.tlog` file.
     pub fn open(path: impl AsRef<Path>) -> Result<Self, RecordError> {
         let path = path.as_ref();
+        crate::input_file::check_regular(path).map_err(|e| RecordError::io(path, e))?;
         let file = File::open(path).map_err(|e| RecordError::io(path, e))?;
         let mut r = Self::new(BufReader::new(file));
         r.source = path.to_path_buf();
@@ -180,6 +181,7 @@ impl TlogReader<Segments> {
         let mut files = std::collections::VecDeque::new();
         for p in paths {
             let p = p.as_ref();
+            crate::input_file::check_regular(p).map_err(|e| RecordError::io(p, e))?;
             let f = File::open(p).map_err(|e| RecordError::io(p, e))?;
             files.push_back((p.to_path_buf(), BufReader::new(f)));
         }

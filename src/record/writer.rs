@@ -320,7 +320,7 @@ impl TlogWriter {
 impl Drop for TlogWriter {
     fn drop(&mut self) {
         if let Err(e) = self.close_current() {
-            tracing::error!(error = %e, "tlog: final flush failed");
+            tracing::error!(error = %crate::cli::chain(&e), "tlog: final flush failed");
         }
     }
 }

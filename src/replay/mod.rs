@@ -34,7 +34,7 @@ pub enum ReplayError {
     #[error(transparent)]
     Dataset(Box<crate::lstm::dataset::DatasetError>),
     /// Writing the CSV.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// File.
         path: PathBuf,

@@ -556,7 +556,7 @@ pub struct SensorOffset {
 #[derive(Debug, thiserror::Error)]
 pub enum CalibrationError {
     /// The file could not be read or written.
-    #[error("{}: {source}", path.display())]
+    #[error("{}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
@@ -607,10 +607,11 @@ impl Calibration {
     /// Reads a calibration file.
     pub fn load(path: impl AsRef<Path>) -> Result<Self, CalibrationError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|source| CalibrationError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
+        let text = crate::input_file::read_to_string(path, crate::input_file::MAX_TEXT_BYTES)
+            .map_err(|source| CalibrationError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?;
         let c: Calibration = toml::from_str(&text).map_err(|e| CalibrationError::Parse {
             path: path.to_path_buf(),
             message: e.to_string(),

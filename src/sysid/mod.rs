@@ -358,7 +358,8 @@ pub fn write_config(input: &Path, out: &Path, update: &ConfigUpdate) -> Result<S
         file: file.to_path_buf(),
         message,
     };
-    let text = std::fs::read_to_string(input).map_err(|e| cfg_err(input, e.to_string()))?;
+    let text = crate::input_file::read_to_string(input, crate::input_file::MAX_TEXT_BYTES)
+        .map_err(|e| cfg_err(input, e.to_string()))?;
     let mut doc: toml_edit::DocumentMut = text
         .parse()
         .map_err(|e: toml_edit::TomlError| cfg_err(input, e.to_string()))?;

@@ -72,7 +72,7 @@ impl MockConfig {
 #[derive(Debug, thiserror::Error)]
 pub enum MockError {
     /// The endpoint could not be opened.
-    #[error("endpoint {endpoint}: {source}")]
+    #[error("endpoint {endpoint}")]
     Io {
         /// The endpoint.
         endpoint: String,

@@ -30,7 +30,7 @@ pub enum WorldError {
     #[error(transparent)]
     Sim(#[from] SimError),
     /// The emulated bus.
-    #[error("emulated I2C bus: {0}")]
+    #[error("emulated I2C bus")]
     Bus(#[from] SetupError),
 }
 
