@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
 mod daemon;
+pub mod exact;
 pub use daemon::{AirflowChoice, DaemonConfig, WhiskerSource};
 
 /// A configuration error: which file, which key, what is wrong.
@@ -79,6 +80,7 @@ pub struct VehicleConfig {
     /// Mass m [kg].
     pub mass: f64,
     /// Inertia tensor J in body FRD [kg m²], row-major 3×3.
+    #[serde(deserialize_with = "exact::matrix")]
     pub inertia: [[f64; 3]; 3],
     /// Gravitational acceleration g [m/s²].
     #[serde(default = "default_gravity")]
@@ -138,6 +140,7 @@ impl Spin {
 #[serde(deny_unknown_fields)]
 pub struct RotorConfig {
     /// Rotor hub position in body FRD [m].
+    #[serde(deserialize_with = "exact::array")]
     pub position_b: [f64; 3],
     /// Spin direction seen from above.
     pub spin: Spin,
@@ -195,10 +198,13 @@ pub struct RotationSpec {
     /// gives `θ_y > 0` (`eq:from_b_to_theta`). The magnetometer chip's own x axis is −x_S: it
     /// sits under the magnet, which swings opposite to the rod, so it is mounted turned by
     /// 180° about the rod ([`crate::model::earth_field_chip_ut`]).
+    #[serde(default, deserialize_with = "exact::option_array")]
     pub x_axis_b: Option<[f64; 3]>,
     /// The sensor's z axis (the rod, base to tip) expressed in body FRD.
+    #[serde(default, deserialize_with = "exact::option_array")]
     pub z_axis_b: Option<[f64; 3]>,
     /// Hamilton quaternion (w, x, y, z) rotating S → B.
+    #[serde(default, deserialize_with = "exact::option_array")]
     pub quat_wxyz: Option<[f64; 4]>,
 }
 
@@ -224,6 +230,7 @@ pub struct WhiskerConfig {
     #[serde(default)]
     pub name: String,
     /// Position of the sensor base (the spring's pivot) in body FRD, r_S_b [m].
+    #[serde(deserialize_with = "exact::array")]
     pub position_b: [f64; 3],
     /// Orientation R_B^S.
     pub rotation: RotationSpec,
@@ -286,6 +293,7 @@ pub struct FilterConfig {
     /// Whisker deflection-angle noise σ [rad].
     pub r_theta: f64,
     /// Body-airflow measurement noise σ per axis [m/s] (LSTM), x/y/z.
+    #[serde(deserialize_with = "exact::array")]
     pub r_airflow: [f64; 3],
     /// Initial σ of f_touch [N].
     pub p0_f_touch: f64,
@@ -402,6 +410,7 @@ pub struct WhiskerModelConfig {
     /// `eq:from_b_to_theta`, on the ground (so the ground zero holds the rest offset only)
     /// and in flight. Default: none (the paper: the offset calibration absorbs the field at
     /// one attitude only).
+    #[serde(default, deserialize_with = "exact::option_array")]
     pub earth_field_ned_ut: Option<[f64; 3]>,
 }
 
@@ -783,6 +792,36 @@ mod tests {
                 key
             }
             other => panic!("expected Invalid, got {other:?}"),
+        }
+    }
+
+    #[test]
+    fn fixed_size_arrays_take_exactly_their_elements() {
+        for (replace, by) in [
+            (
+                "r_airflow = [0.3, 0.3, 0.3]",
+                "r_airflow = [0.3, 0.3, 0.3, -5.0, nan]",
+            ),
+            ("r_airflow = [0.3, 0.3, 0.3]", "r_airflow = [0.3, 0.3]"),
+            (
+                "    [0.0, 0.0, 0.027],",
+                "    [0.0, 0.0, 0.027],\n    [1.0, 2.0, 3.0],",
+            ),
+            ("    [0.0, 0.0, 0.027],", "    [0.0, 0.0, 0.027, 4.0],"),
+            (
+                "position_b = [0.0, 0.25, -0.03]",
+                "position_b = [0.0, 0.25, -0.03, \"x\"]",
+            ),
+        ] {
+            match with(replace, by) {
+                Err(ConfigError::Parse { message, .. }) => {
+                    assert!(
+                        message.contains("exactly") || message.contains("invalid type"),
+                        "{by}: {message}"
+                    )
+                }
+                other => panic!("{by}: expected a parse error, got {other:?}"),
+            }
         }
     }
 

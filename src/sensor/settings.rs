@@ -41,6 +41,7 @@ pub struct SensorsConfig {
     /// HALLCONF, 0x0 or 0xC. Default 0xC.
     pub hallconf: u8,
     /// RES_X, RES_Y, RES_Z, each 0..=3. Default [2, 2, 2] (±19.7 mT XY, ±31.7 mT Z at gain 7).
+    #[serde(deserialize_with = "crate::config::exact::array")]
     pub res: [u8; 3],
     /// Magnetic oversampling OSR, 0..=3. Default 1.
     pub osr: u8,
