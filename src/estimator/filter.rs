@@ -881,12 +881,13 @@ impl WindForceFilter {
         }
         let f = self.x.f_touch_w;
         let airborne = m.airborne;
-        // A horizontal touch counts as a contact once it is known better than the
-        // threshold (not while the touch still converges after a start or a take-off).
+        // A horizontal touch counts as a contact once the estimate has converged from its
+        // prior (not in the first moments after a start or a take-off, while its σ is
+        // still more than half the prior's).
         let k = idx::F_TOUCH;
-        let sigma_h = (self.p[(k, k)] + self.p[(k + 1, k + 1)]).max(0.0).sqrt();
-        let quiet =
-            airborne && (f.x.hypot(f.y) < m.touch_threshold || sigma_h >= m.touch_threshold);
+        let var_h = self.p[(k, k)] + self.p[(k + 1, k + 1)];
+        let converging = var_h > 0.25 * (self.p0[k] + self.p0[k + 1]);
+        let quiet = airborne && (f.x.hypot(f.y) < m.touch_threshold || converging);
         if quiet {
             let since = *m.quiet_since_us.get_or_insert(self.t_us);
             m.adapting = !m.contact_seen || self.t_us.saturating_sub(since) >= m.resume_after_us;
