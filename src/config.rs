@@ -684,8 +684,159 @@ impl Config {
         if !(f.gate_probability > 0.0 && f.gate_probability < 1.0) {
             return v.fail("filter.gate_probability", "must be within (0, 1)");
         }
+        self.physical_ranges(&mut v)?;
         self.sensors.validate(file)?;
         self.daemon.validate(&mut v)?;
+        Ok(())
+    }
+
+    /// Upper bounds of physical sense on every number (the checks above give the signs):
+    /// generous for any multirotor a companion computer flies, tight enough that no value
+    /// overflows the filter's arithmetic (`thrust_max = 1e308` would give NaN drag).
+    fn physical_ranges(&self, v: &mut Validator<'_>) -> Result<(), ConfigError> {
+        let veh = &self.vehicle;
+        v.within("vehicle.mass", veh.mass, 0.01, 500.0, "kg")?;
+        v.within("vehicle.gravity", veh.gravity, 1.0, 30.0, "m/s²")?;
+        v.within("vehicle.air_density", veh.air_density, 0.1, 3.0, "kg/m³")?;
+        for (r, row) in veh.inertia.iter().enumerate() {
+            for (c, x) in row.iter().enumerate() {
+                v.within(
+                    &format!("vehicle.inertia[{r}][{c}]"),
+                    *x,
+                    -1e3,
+                    1e3,
+                    "kg m²",
+                )?;
+            }
+        }
+        v.within("drag.mu1", self.drag.mu1, 0.0, 100.0, "N/(m/s)")?;
+        v.within("drag.mu2", self.drag.mu2, 0.0, 100.0, "N/(m/s)²")?;
+        v.within(
+            "drag.rotor_drag_coeff",
+            self.drag.rotor_drag_coeff,
+            0.0,
+            1.0,
+            "N/(N m/s)",
+        )?;
+        for (i, r) in self.rotors.iter().enumerate() {
+            for (a, x) in r.position_b.iter().enumerate() {
+                v.within(
+                    &format!("rotors[{i}].position_b[{a}]"),
+                    *x,
+                    -10.0,
+                    10.0,
+                    "m",
+                )?;
+            }
+            v.within(
+                &format!("rotors[{i}].thrust_max"),
+                r.thrust_max,
+                0.01,
+                1e4,
+                "N",
+            )?;
+            v.within(
+                &format!("rotors[{i}].yaw_torque_coeff"),
+                r.yaw_torque_coeff,
+                0.0,
+                1.0,
+                "m",
+            )?;
+            if r.pwm_max > 5000 {
+                return v.fail(&format!("rotors[{i}].pwm_max"), "must be at most 5000 µs");
+            }
+        }
+        for (i, w) in self.whiskers.iter().enumerate() {
+            for (a, x) in w.position_b.iter().enumerate() {
+                v.within(
+                    &format!("whiskers[{i}].position_b[{a}]"),
+                    *x,
+                    -10.0,
+                    10.0,
+                    "m",
+                )?;
+            }
+            v.within(
+                &format!("whiskers[{i}].coeff"),
+                w.coeff,
+                0.0,
+                10.0,
+                "rad/(m/s)²",
+            )?;
+            v.within(
+                &format!("whiskers[{i}].wash_coeff"),
+                w.wash_coeff,
+                -10.0,
+                10.0,
+                "(m/s)/√N",
+            )?;
+        }
+        let f = &self.filter;
+        for (key, x, hi, unit) in [
+            ("filter.q_f_touch", f.q_f_touch, 1e3, "N/√s"),
+            ("filter.q_v_wind", f.q_v_wind, 100.0, "(m/s)/√s"),
+            ("filter.q_velocity", f.q_velocity, 100.0, "(m/s)/√s"),
+            ("filter.q_omega", f.q_omega, 100.0, "(rad/s)/√s"),
+            ("filter.q_position", f.q_position, 100.0, "m/√s"),
+            ("filter.q_attitude", f.q_attitude, 10.0, "rad/√s"),
+            ("filter.r_position", f.r_position, 100.0, "m"),
+            ("filter.r_attitude", f.r_attitude, 3.2, "rad"),
+            ("filter.r_velocity", f.r_velocity, 100.0, "m/s"),
+            ("filter.r_omega", f.r_omega, 100.0, "rad/s"),
+            ("filter.r_theta", f.r_theta, 1.0, "rad"),
+            ("filter.r_airflow[0]", f.r_airflow[0], 100.0, "m/s"),
+            ("filter.r_airflow[1]", f.r_airflow[1], 100.0, "m/s"),
+            ("filter.r_airflow[2]", f.r_airflow[2], 100.0, "m/s"),
+            ("filter.p0_f_touch", f.p0_f_touch, 1e3, "N"),
+            ("filter.p0_v_wind", f.p0_v_wind, 100.0, "m/s"),
+            ("filter.ut_alpha", f.ut_alpha, 1.0, ""),
+            ("filter.ut_beta", f.ut_beta, 10.0, ""),
+            ("filter.separable_timeout", f.separable_timeout, 60.0, "s"),
+            ("filter.r_theta_rel", f.r_theta_rel, 10.0, ""),
+            ("filter.wind_gradient", f.wind_gradient, 100.0, "1/m"),
+            ("filter.wind_falloff.p0", f.wind_falloff.p0, 100.0, "1/m²"),
+            (
+                "filter.wind_falloff.q",
+                f.wind_falloff.q,
+                100.0,
+                "1/(m² √s)",
+            ),
+            (
+                "filter.wind_falloff.min_wind",
+                f.wind_falloff.min_wind,
+                100.0,
+                "m/s",
+            ),
+            ("filter.thrust_scale.p0", f.thrust_scale.p0, 1.0, ""),
+            ("filter.thrust_scale.q", f.thrust_scale.q, 1.0, "1/√s"),
+            (
+                "filter.thrust_scale.touch_threshold",
+                f.thrust_scale.touch_threshold,
+                1e3,
+                "N",
+            ),
+            (
+                "filter.thrust_scale.no_touch_sigma",
+                f.thrust_scale.no_touch_sigma,
+                1e3,
+                "N",
+            ),
+            (
+                "filter.thrust_scale.resume_after",
+                f.thrust_scale.resume_after,
+                3600.0,
+                "s",
+            ),
+            (
+                "filter.thrust_scale.min_height",
+                f.thrust_scale.min_height,
+                100.0,
+                "m",
+            ),
+        ] {
+            v.within(key, x, 0.0, hi, unit)?;
+        }
+        v.within("filter.ut_kappa", f.ut_kappa, -100.0, 100.0, "")?;
         Ok(())
     }
 
@@ -749,6 +900,23 @@ impl Validator<'_> {
     fn fail(&self, key: &str, message: &str) -> Result<(), ConfigError> {
         Err(self.err(key, message))
     }
+    /// Finite and within `[lo, hi]` (`unit` for the message).
+    fn within(
+        &mut self,
+        key: &str,
+        x: f64,
+        lo: f64,
+        hi: f64,
+        unit: &str,
+    ) -> Result<(), ConfigError> {
+        self.finite(key, x)?;
+        if (lo..=hi).contains(&x) {
+            Ok(())
+        } else {
+            self.fail(key, &format!("must be within [{lo}, {hi}] {unit}"))
+        }
+    }
+
     fn finite(&mut self, key: &str, x: f64) -> Result<(), ConfigError> {
         if x.is_finite() {
             Ok(())

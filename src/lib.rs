@@ -13,6 +13,7 @@ pub mod dialect;
 pub mod estimator;
 pub mod input_file;
 pub mod link;
+pub mod log_limit;
 pub mod lstm;
 pub mod model;
 pub mod pipeline;

@@ -168,6 +168,38 @@ impl DaemonConfig {
         v.non_negative("daemon.reorder_window_ms", self.reorder_window_ms)?;
         v.non_negative("daemon.contact_hold_s", self.contact_hold_s)?;
         v.non_negative("daemon.ground_zero_s", self.ground_zero_s)?;
+        for (key, x, lo, hi, unit) in [
+            (
+                "daemon.odometry_rate_hz",
+                self.odometry_rate_hz,
+                0.1,
+                1000.0,
+                "Hz",
+            ),
+            ("daemon.imu_rate_hz", self.imu_rate_hz, 0.1, 1000.0, "Hz"),
+            (
+                "daemon.motors_rate_hz",
+                self.motors_rate_hz,
+                0.1,
+                1000.0,
+                "Hz",
+            ),
+            (
+                "daemon.contact_threshold_n",
+                self.contact_threshold_n,
+                0.0,
+                1e4,
+                "N",
+            ),
+            ("daemon.contact_sigmas", self.contact_sigmas, 0.0, 100.0, ""),
+            ("daemon.contact_hold_s", self.contact_hold_s, 0.0, 60.0, "s"),
+            ("daemon.ground_zero_s", self.ground_zero_s, 0.0, 60.0, "s"),
+            // A segment of at least 1 MB (~30 s of inputs): smaller rotates files by the
+            // hundred per minute.
+            ("daemon.record_max_mb", self.record_max_mb, 1.0, 1e6, "MB"),
+        ] {
+            v.within(key, x, lo, hi, unit)?;
+        }
         if self.output_rate_hz > 1000.0 {
             return v.fail("daemon.output_rate_hz", "must be at most 1000 Hz");
         }

@@ -539,6 +539,7 @@ pub async fn run(
     let watchdog = ctx.notifier.watchdog_interval();
     let mut last_watchdog = Instant::now();
     let mut last_status = Instant::now();
+    let mut clock_warn = crate::log_limit::RateLimit::new(5_000_000);
     tokio::pin!(shutdown);
     loop {
         tokio::select! {
@@ -559,11 +560,16 @@ pub async fn run(
                         kind = ?info.kind,
                         "autopilot detected"
                     ),
-                    LinkEvent::ClockReset { component_id, why } => tracing::warn!(
-                        component = component_id,
-                        why = ?why,
-                        "remote clock reset (reboot?): time alignment restarted"
-                    ),
+                    LinkEvent::ClockReset { component_id, why } => {
+                        if let Some(suppressed) = clock_warn.allow(clock.now_us()) {
+                            tracing::warn!(
+                                component = component_id,
+                                why = ?why,
+                                suppressed,
+                                "remote clock reset (reboot?): time alignment restarted"
+                            );
+                        }
+                    }
                     LinkEvent::Params(p) => core.check_against_autopilot(&cfg, &p),
                     LinkEvent::Connected => tracing::info!("autopilot link connected"),
                     LinkEvent::Disconnected => tracing::warn!("autopilot link lost: re-opening"),

@@ -93,6 +93,9 @@ pub struct ClockAligner {
     newest_remote: Option<i64>,
     resets: u32,
     samples: u64,
+    /// The discontinuity warning, at most every 5 s of local time (a remote clock that keeps
+    /// jumping would otherwise log at its message rate).
+    warn_limit: crate::log_limit::RateLimit,
 }
 
 impl Default for ClockAligner {
@@ -118,6 +121,7 @@ impl ClockAligner {
             newest_remote: None,
             resets: 0,
             samples: 0,
+            warn_limit: crate::log_limit::RateLimit::new(5_000_000),
         }
     }
 
@@ -167,12 +171,15 @@ impl ClockAligner {
             }
         }
         if let Some(why) = reset {
-            tracing::warn!(
-                ?why,
-                remote_us,
-                newest_remote_us = self.newest_remote,
-                "autopilot clock discontinuity: time alignment reset"
-            );
+            if let Some(suppressed) = self.warn_limit.allow(local_rx_us.max(0) as u64) {
+                tracing::warn!(
+                    ?why,
+                    remote_us,
+                    newest_remote_us = self.newest_remote,
+                    suppressed,
+                    "autopilot clock discontinuity: time alignment reset"
+                );
+            }
             self.len = 0;
             self.drift = 0.0;
             self.newest_remote = None;

@@ -56,6 +56,34 @@ use nalgebra::Vector2;
 /// Prior σ [N] and process-noise density [N/√s] of f_touch in no-touch mode.
 pub const NO_TOUCH_SIGMA: f64 = 1e-3;
 
+/// The largest wind [m/s] and external force per kilogram [N/kg] an estimate may hold and
+/// still be flagged OK: beyond them (a hurricane, 10 g) it is the filter that is wrong.
+pub const PLAUSIBLE_WIND: f64 = 70.0;
+/// See [`PLAUSIBLE_WIND`].
+pub const PLAUSIBLE_FORCE_PER_KG: f64 = 100.0;
+
+/// The output guard: every published quantity finite with a finite, non-negative variance,
+/// the wind and the forces within [`PLAUSIBLE_WIND`] and [`PLAUSIBLE_FORCE_PER_KG`] (×
+/// the vehicle's mass for the total external force).
+fn plausible(e: &crate::estimator::Estimate, max_force_n: f64) -> bool {
+    let ok3 = |x: &crate::estimator::Estimated3| {
+        x.mean.iter().all(|v| v.is_finite())
+            && x.cov.diagonal().iter().all(|v| v.is_finite() && *v >= 0.0)
+    };
+    [
+        &e.v_wind_w,
+        &e.f_touch_w,
+        &e.f_drag_w,
+        &e.f_ext_w,
+        &e.v_air_b,
+    ]
+    .into_iter()
+    .all(ok3)
+        && e.thrust_scale.0.is_finite()
+        && e.v_wind_w.mean.norm() <= PLAUSIBLE_WIND
+        && e.f_ext_w.mean.norm() <= max_force_n
+}
+
 /// An estimate is late ([`health::LATE`]) when it is emitted more than the reorder window
 /// plus the larger of the output period and this [µs] behind the arrival timeline: its
 /// inputs were interrupted, it is not fresh.
@@ -107,6 +135,8 @@ struct Settings {
     window_us: u64,
     /// An estimate emitted more than this behind the arrival timeline is late [µs].
     late_after_us: u64,
+    /// The largest plausible external force [N] ([`PLAUSIBLE_FORCE_PER_KG`] × mass).
+    max_force_n: f64,
 }
 
 /// The estimator pipeline.
@@ -195,6 +225,7 @@ impl Pipeline {
                 assume_no_touch: d.assume_no_touch,
                 window_us: d.reorder_window_us(),
                 late_after_us: d.reorder_window_us() + d.output_period_us().max(LATE_MARGIN_US),
+                max_force_n: PLAUSIBLE_FORCE_PER_KG * cfg.vehicle.mass,
             },
             filter,
             rotors,
@@ -560,7 +591,7 @@ impl Pipeline {
         if late {
             h |= health::LATE;
         }
-        if running && est.airborne && !odo && !mot && !late {
+        if running && est.airborne && !odo && !mot && !late && plausible(est, self.s.max_force_n) {
             h |= health::FILTER_OK;
         }
         let separable = h & health::FILTER_OK != 0 && est.wind_touch_separable;
@@ -595,6 +626,9 @@ impl Pipeline {
         }
         let est = self.filter.estimate();
         let mut h = self.health_at(tick, &est);
+        if est.status == FilterStatus::Running && !plausible(&est, self.s.max_force_n) {
+            self.counters.implausible_estimates += 1;
+        }
         let valid = h & health::FILTER_OK != 0 && h & health::NOT_SEPARABLE == 0;
         if let Some(active) =
             self.contact

@@ -272,4 +272,6 @@ pub struct PipelineCounters {
     pub lstm_fallbacks: u64,
     /// On-ground whisker zeros applied (one per ground segment, `ground_zero`).
     pub ground_zeros: u64,
+    /// Estimates with a non-finite or physically impossible value (never flagged OK).
+    pub implausible_estimates: u64,
 }
