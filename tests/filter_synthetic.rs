@@ -30,9 +30,19 @@ fn run(
     seed: u64,
     dur_s: f64,
     from_s: f64,
+    each: impl FnMut(&Estimate, &Truth),
+) -> (MaxErr, WindForceFilter) {
+    run_with(config(), sc, seed, dur_s, from_s, each)
+}
+
+fn run_with(
+    cfg: Config,
+    sc: Scenario,
+    seed: u64,
+    dur_s: f64,
+    from_s: f64,
     mut each: impl FnMut(&Estimate, &Truth),
 ) -> (MaxErr, WindForceFilter) {
-    let cfg = config();
     let mut gen = SyntheticRun::new(&cfg, sc, seed);
     let mut f = WindForceFilter::new(&cfg).unwrap();
     let mut m = MaxErr::default();
@@ -214,7 +224,14 @@ fn airflow_measurement_alone_separates_wind_and_touch() {
         airflow: true,
         ..hover_in(Vector3::new(3.0, 0.0, 0.0), Vector3::new(0.0, 2.0, 0.0))
     };
-    let (m, _) = run(sc, 18, 12.0, 4.0, |e, _| assert!(e.wind_touch_separable));
+    // The thrust is known exactly in this world: the thrust scale is not adapted (with a
+    // pull from the first moment on, an adapted scale is held at what the converging touch
+    // left in it, and that is not what this test is about).
+    let mut cfg = config();
+    cfg.filter.thrust_scale.adapt = false;
+    let (m, _) = run_with(cfg, sc, 18, 12.0, 4.0, |e, _| {
+        assert!(e.wind_touch_separable)
+    });
     // σ = 0.3 m/s per axis at 50 Hz.
     assert!(m.wind < 0.5, "{m:?}");
     assert!(m.touch < 0.35, "{m:?}");
