@@ -10,8 +10,11 @@
 //! preference) is fed these receive times, so the pipeline's inputs are on the same
 //! timeline in both cases.
 //!
-//! Sources: HEARTBEAT detection of the autopilot as the link does it (the first flight
-//! controller heard that matches the configured ids); inputs only from the autopilot, from
+//! Sources: the autopilot is a flight controller (by its HEARTBEAT, matching the configured
+//! ids) chosen by what it streams: the first one heard until another one sends input
+//! streams while it has sent none for [`RESELECT_AFTER_US`] (a rogue or stale HEARTBEAT
+//! heard first cannot capture the daemon; a rebooted autopilot with another id is taken
+//! over). Inputs only from the autopilot, from
 //! the whisker bridge (whisker source `mavlink`: WHISKER_RAW from
 //! `(autopilot system, daemon.whisker_bridge_component)`), and WHISKER_RAW of the daemon's
 //! own component (whisker source `i2c`: the sampler's readings as the daemon records
@@ -31,6 +34,35 @@ use crate::link::inputs::{DecodeOutcome, Decoder, DecoderConfig, InputEvent};
 /// A partial whisker cycle is emitted this long after its first reading arrived [µs].
 pub const WHISKER_GROUP_TIMEOUT_US: u64 = 10_000;
 
+/// The autopilot is re-selected when it has sent no input stream for this long while
+/// another flight controller does [µs].
+pub const RESELECT_AFTER_US: u64 = 2_000_000;
+
+/// Flight controllers heard (HEARTBEAT) that could be the autopilot.
+const MAX_CANDIDATES: usize = 8;
+
+/// A flight controller heard, and when it last sent an input stream.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct Candidate {
+    id: (u8, u8),
+    last_input_us: Option<u64>,
+}
+
+/// Messages that carry the estimator's inputs (what an autopilot streams).
+fn is_input_stream(msg: &MavMessage) -> bool {
+    matches!(
+        msg,
+        MavMessage::ATTITUDE_QUATERNION(_)
+            | MavMessage::LOCAL_POSITION_NED(_)
+            | MavMessage::ODOMETRY(_)
+            | MavMessage::HIGHRES_IMU(_)
+            | MavMessage::SCALED_IMU(_)
+            | MavMessage::RAW_IMU(_)
+            | MavMessage::SERVO_OUTPUT_RAW(_)
+            | MavMessage::ACTUATOR_OUTPUT_STATUS(_)
+    )
+}
+
 /// Counters of the frontend.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct FrontendCounters {
@@ -44,6 +76,9 @@ pub struct FrontendCounters {
     pub inputs: u64,
     /// WHISKER_RAW readings not grouped (duplicate sensor in a cycle, unknown sensor).
     pub whisker_dropped: u64,
+    /// Times the autopilot was re-selected (another flight controller streams, the
+    /// selected one does not).
+    pub reselections: u64,
 }
 
 #[derive(Debug, Clone, Copy)]
@@ -60,6 +95,7 @@ struct PendingCycle {
 pub struct Frontend {
     decoder: Decoder,
     autopilot: Option<(u8, u8)>,
+    candidates: [Option<Candidate>; MAX_CANDIDATES],
     cfg_system: Option<u8>,
     cfg_component: Option<u8>,
     own_component: u8,
@@ -85,6 +121,7 @@ impl Frontend {
         Self {
             decoder: Decoder::new(decoder_config(cfg)),
             autopilot: None,
+            candidates: [None; MAX_CANDIDATES],
             cfg_system: dc.autopilot_system_id,
             cfg_component: dc.autopilot_component_id,
             own_component: dc.component_id,
@@ -127,21 +164,7 @@ impl Frontend {
     ) {
         self.counters.frames += 1;
         self.expire(rx_unix_us, out);
-        if self.autopilot.is_none() {
-            if let MavMessage::HEARTBEAT(hb) = msg {
-                let is_fc = hb.autopilot != d::MavAutopilot::MAV_AUTOPILOT_INVALID
-                    && !matches!(
-                        hb.mavtype,
-                        d::MavType::MAV_TYPE_GCS | d::MavType::MAV_TYPE_ONBOARD_CONTROLLER
-                    );
-                if is_fc
-                    && self.cfg_system.is_none_or(|s| s == sys)
-                    && self.cfg_component.is_none_or(|c| c == comp)
-                {
-                    self.autopilot = Some((sys, comp));
-                }
-            }
-        }
+        self.select_autopilot(rx_unix_us, sys, comp, msg);
         let is_whisker = matches!(msg, MavMessage::WHISKER_RAW(_));
         let from_autopilot = self.autopilot == Some((sys, comp));
         let from_bridge = is_whisker
@@ -218,6 +241,69 @@ impl Frontend {
         };
         self.counters.inputs += 1;
         out(rx_unix_us, Input { t_us: t, kind });
+    }
+
+    /// Keeps the candidates and the selected autopilot up to date with one frame.
+    fn select_autopilot(&mut self, rx_us: u64, sys: u8, comp: u8, msg: &MavMessage) {
+        let id = (sys, comp);
+        let known = self.candidates.iter().flatten().any(|c| c.id == id);
+        if !known {
+            let MavMessage::HEARTBEAT(hb) = msg else {
+                return;
+            };
+            let is_fc = hb.autopilot != d::MavAutopilot::MAV_AUTOPILOT_INVALID
+                && !matches!(
+                    hb.mavtype,
+                    d::MavType::MAV_TYPE_GCS | d::MavType::MAV_TYPE_ONBOARD_CONTROLLER
+                );
+            if !(is_fc
+                && self.cfg_system.is_none_or(|s| s == sys)
+                && self.cfg_component.is_none_or(|c| c == comp))
+            {
+                return;
+            }
+            // A full table keeps the ones heard first (a flood of ids cannot push out the
+            // autopilot).
+            if let Some(slot) = self.candidates.iter_mut().find(|c| c.is_none()) {
+                *slot = Some(Candidate {
+                    id,
+                    last_input_us: None,
+                });
+            }
+            if self.autopilot.is_none() {
+                self.autopilot = Some(id);
+            }
+            return;
+        }
+        if !is_input_stream(msg) {
+            return;
+        }
+        for c in self.candidates.iter_mut().flatten() {
+            if c.id == id {
+                c.last_input_us = Some(rx_us);
+            }
+        }
+        if self.autopilot == Some(id) {
+            return;
+        }
+        let current_silent = self
+            .candidates
+            .iter()
+            .flatten()
+            .find(|c| Some(c.id) == self.autopilot)
+            .is_none_or(|c| {
+                c.last_input_us
+                    .is_none_or(|t| rx_us.saturating_sub(t) > RESELECT_AFTER_US)
+            });
+        if current_silent {
+            tracing::warn!(
+                old = ?self.autopilot,
+                new = ?id,
+                "autopilot re-selected: the one heard first sends no input streams"
+            );
+            self.autopilot = Some(id);
+            self.counters.reselections += 1;
+        }
     }
 
     #[allow(clippy::too_many_arguments)]
