@@ -699,77 +699,32 @@ impl Config {
         v.within("vehicle.gravity", veh.gravity, 1.0, 30.0, "m/s²")?;
         v.within("vehicle.air_density", veh.air_density, 0.1, 3.0, "kg/m³")?;
         for (r, row) in veh.inertia.iter().enumerate() {
-            for (c, x) in row.iter().enumerate() {
-                v.within(
-                    &format!("vehicle.inertia[{r}][{c}]"),
-                    *x,
-                    -1e3,
-                    1e3,
-                    "kg m²",
-                )?;
-            }
+            v.within_all(&format!("vehicle.inertia[{r}]"), row, -1e3, 1e3, "kg m²")?;
         }
-        v.within("drag.mu1", self.drag.mu1, 0.0, 100.0, "N/(m/s)")?;
-        v.within("drag.mu2", self.drag.mu2, 0.0, 100.0, "N/(m/s)²")?;
+        let d = &self.drag;
+        v.within("drag.mu1", d.mu1, 0.0, 100.0, "N/(m/s)")?;
+        v.within("drag.mu2", d.mu2, 0.0, 100.0, "N/(m/s)²")?;
         v.within(
             "drag.rotor_drag_coeff",
-            self.drag.rotor_drag_coeff,
+            d.rotor_drag_coeff,
             0.0,
             1.0,
             "N/(N m/s)",
         )?;
         for (i, r) in self.rotors.iter().enumerate() {
-            for (a, x) in r.position_b.iter().enumerate() {
-                v.within(
-                    &format!("rotors[{i}].position_b[{a}]"),
-                    *x,
-                    -10.0,
-                    10.0,
-                    "m",
-                )?;
-            }
-            v.within(
-                &format!("rotors[{i}].thrust_max"),
-                r.thrust_max,
-                0.01,
-                1e4,
-                "N",
-            )?;
-            v.within(
-                &format!("rotors[{i}].yaw_torque_coeff"),
-                r.yaw_torque_coeff,
-                0.0,
-                1.0,
-                "m",
-            )?;
+            let k = |f: &str| format!("rotors[{i}].{f}");
+            v.within_all(&k("position_b"), &r.position_b, -10.0, 10.0, "m")?;
+            v.within(&k("thrust_max"), r.thrust_max, 0.01, 1e4, "N")?;
+            v.within(&k("yaw_torque_coeff"), r.yaw_torque_coeff, 0.0, 1.0, "m")?;
             if r.pwm_max > 5000 {
-                return v.fail(&format!("rotors[{i}].pwm_max"), "must be at most 5000 µs");
+                return v.fail(&k("pwm_max"), "must be at most 5000 µs");
             }
         }
         for (i, w) in self.whiskers.iter().enumerate() {
-            for (a, x) in w.position_b.iter().enumerate() {
-                v.within(
-                    &format!("whiskers[{i}].position_b[{a}]"),
-                    *x,
-                    -10.0,
-                    10.0,
-                    "m",
-                )?;
-            }
-            v.within(
-                &format!("whiskers[{i}].coeff"),
-                w.coeff,
-                0.0,
-                10.0,
-                "rad/(m/s)²",
-            )?;
-            v.within(
-                &format!("whiskers[{i}].wash_coeff"),
-                w.wash_coeff,
-                -10.0,
-                10.0,
-                "(m/s)/√N",
-            )?;
+            let k = |f: &str| format!("whiskers[{i}].{f}");
+            v.within_all(&k("position_b"), &w.position_b, -10.0, 10.0, "m")?;
+            v.within(&k("coeff"), w.coeff, 0.0, 10.0, "rad/(m/s)²")?;
+            v.within(&k("wash_coeff"), w.wash_coeff, -10.0, 10.0, "(m/s)/√N")?;
         }
         let f = &self.filter;
         for (key, x, hi, unit) in [
@@ -900,6 +855,21 @@ impl Validator<'_> {
     fn fail(&self, key: &str, message: &str) -> Result<(), ConfigError> {
         Err(self.err(key, message))
     }
+    /// Every element finite and within `[lo, hi]` (named `key[i]`).
+    fn within_all(
+        &mut self,
+        key: &str,
+        xs: &[f64],
+        lo: f64,
+        hi: f64,
+        unit: &str,
+    ) -> Result<(), ConfigError> {
+        for (i, x) in xs.iter().enumerate() {
+            self.within(&format!("{key}[{i}]"), *x, lo, hi, unit)?;
+        }
+        Ok(())
+    }
+
     /// Finite and within `[lo, hi]` (`unit` for the message).
     fn within(
         &mut self,
