@@ -174,5 +174,9 @@
       <field type="float" name="yawspeed" units="rad/s">Angular velocity, body FRD z.</field>
       <field type="float" name="thrust_total" units="N">Sum of the rotor thrusts.</field>
     </message>
+    <message id="57403" name="WHISKERD_TIMELINE">
+      <description>Written by whiskerd into its own recording, never sent: its arrival timeline reached time_usec while no input arrived (the autopilot silent), and the estimator emitted its due (stale) estimates there. whiskerd replay advances its pipeline at each one, so a replay reproduces what was published during the silence. whiskerd dialect, id 57403 (MAVLink 2 only).</description>
+      <field type="uint64_t" name="time_usec" units="us">Daemon time (UNIX epoch) of the advance.</field>
+    </message>
   </messages>
 </mavlink>

@@ -575,3 +575,111 @@ fn watchdog_rerequests_streams_the_autopilot_forgot() {
         assert!(r.health & health::IMU_STALE != 0, "{:b}", r.health);
     }
 }
+
+/// Every input stream of the autopilot stops for 4 s (the autopilot hangs, a cable falls
+/// out) while its HEARTBEAT goes on: the daemon still publishes, on its own clock, an
+/// estimate with the stale bits at least every second, the first within 1 s of the loss, none
+/// flagged OK; and a replay of its recording reproduces what it published during the
+/// silence (the advances are recorded as WHISKERD_TIMELINE markers).
+#[test]
+fn silent_autopilot_gets_stale_health_on_the_wall_clock() {
+    let _one = serial();
+    let dir = std::env::temp_dir().join(format!("whiskerd-live-silent-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let mut opts = DemoOptions::new(root().join("hil/scenarios/hover.toml"));
+    opts.whiskers = WhiskerSource::None;
+    opts.record_dir = Some(dir.clone());
+    let Demo {
+        mock,
+        config,
+        context: mut ctx,
+        ..
+    } = prepare(&opts).unwrap();
+    ctx.status_period = None;
+    let clock = ctx.clock;
+    let (tx, mut rx) = tokio::sync::mpsc::unbounded_channel();
+    ctx.estimates = Some(tx);
+    // Every input stream of the PX4 profile: ODOMETRY, ATTITUDE_QUATERNION,
+    // LOCAL_POSITION_NED, HIGHRES_IMU, SERVO_OUTPUT_RAW, ACTUATOR_OUTPUT_STATUS.
+    let inputs = [331u32, 31, 32, 105, 36, 375];
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
+    let mut marks = (0u64, 0u64);
+    let script = async {
+        tokio::time::sleep(Duration::from_secs(9)).await;
+        marks.0 = clock.now_us();
+        for id in inputs {
+            let _ = mock.stop_stream(id);
+        }
+        tokio::time::sleep(Duration::from_secs(4)).await;
+        marks.1 = clock.now_us();
+        for id in inputs {
+            let _ = mock.resume_stream(id);
+        }
+        tokio::time::sleep(Duration::from_secs(3)).await;
+    };
+    let summary = rt.block_on(run(config.clone(), ctx, script)).unwrap();
+    let (stop_us, resume_us) = marks;
+    mock.stop();
+    let mut reports = Vec::new();
+    while let Ok(r) = rx.try_recv() {
+        reports.push(r);
+    }
+    // Estimate times are on the arrival timeline less the reorder window during the
+    // silence: they say when each went out.
+    let during: Vec<&Report> = reports
+        .iter()
+        .filter(|r| r.t_us > stop_us && r.t_us < resume_us)
+        .collect();
+    let late_inputs_us = 600_000; // the odometry timeout and the last inputs' latency
+    for r in during.iter().filter(|r| r.t_us > stop_us + late_inputs_us) {
+        assert!(
+            !r.is_ok(),
+            "OK during the silence: {}",
+            health::describe(r.health)
+        );
+    }
+    let first_stale = during
+        .iter()
+        .find(|r| r.health & health::ODOMETRY_STALE != 0)
+        .expect("no stale health during the silence");
+    let after_s = (first_stale.t_us - stop_us) as f64 * 1e-6;
+    eprintln!("first stale health {after_s:.2} s after the streams stopped");
+    assert!(after_s <= 1.0, "stale health after {after_s:.2} s");
+    let mut t = stop_us;
+    for r in &during {
+        assert!(
+            r.t_us - t <= 1_000_000,
+            "no estimate for {} s",
+            (r.t_us - t) as f64 * 1e-6
+        );
+        t = r.t_us;
+    }
+    assert!(resume_us - t <= 1_000_000);
+    // Back: OK again within 2 s.
+    assert!(
+        reports
+            .iter()
+            .any(|r| r.t_us > resume_us && r.t_us < resume_us + 2_000_000 && r.is_ok()),
+        "not OK within 2 s of the streams' return"
+    );
+    // The replay of the recording gives every published estimate, the silence's included.
+    let records = replay::read_files(&summary.recording).unwrap();
+    let markers = records
+        .iter()
+        .filter(|r| matches!(r.message, MavMessage::WHISKERD_TIMELINE(_)))
+        .count();
+    assert!(markers >= 10, "{markers} timeline markers recorded");
+    let replayed = replay::run_records(&config, &[], &records).unwrap();
+    let again = replayed.reports();
+    for r in &during {
+        assert!(
+            again.iter().any(|x| x == *r),
+            "the estimate at {} is not reproduced by the replay",
+            r.t_us
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

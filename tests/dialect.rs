@@ -502,6 +502,7 @@ fn project_messages_are_mavlink2_only_and_known_by_name() {
         ("WHISKER_RAW", 57400),
         ("AIRFLOW_ESTIMATE", 57401),
         ("WHISKER_SIM_TRUTH", 57402),
+        ("WHISKERD_TIMELINE", 57403),
     ] {
         assert_eq!(MavMessage::message_id_from_name(name), Some(id));
         assert!(MavMessage::all_ids().contains(&id));
@@ -606,7 +607,7 @@ fn ids_in_dir(dir: &Path) -> BTreeMap<String, Vec<(u32, String)>> {
 #[test]
 fn project_ids_collide_with_no_shipped_dialect() {
     let ours: BTreeSet<u32> = project_xml().iter().map(|m| m.id).collect();
-    assert_eq!(ours.len(), 3);
+    assert_eq!(ours.len(), 4);
 
     // Every dialect the mavlink crate ships (all.xml, development.xml, test dialects, ...).
     let shipped = ids_in_dir(&crate_definitions_dir());

@@ -42,6 +42,13 @@ pub const AIRFLOW_ESTIMATE_ID: u32 = 57401;
 /// Message id of [`WHISKER_SIM_TRUTH_DATA`].
 pub const WHISKER_SIM_TRUTH_ID: u32 = 57402;
 
+/// Message id of [`WHISKERD_TIMELINE_DATA`].
+pub const WHISKERD_TIMELINE_ID: u32 = 57403;
+
 /// The ids of all messages this project defines (in `mavlink/whisker.xml`).
-pub const PROJECT_MESSAGE_IDS: [u32; 3] =
-    [WHISKER_RAW_ID, AIRFLOW_ESTIMATE_ID, WHISKER_SIM_TRUTH_ID];
+pub const PROJECT_MESSAGE_IDS: [u32; 4] = [
+    WHISKER_RAW_ID,
+    AIRFLOW_ESTIMATE_ID,
+    WHISKER_SIM_TRUTH_ID,
+    WHISKERD_TIMELINE_ID,
+];

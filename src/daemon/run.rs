@@ -253,6 +253,11 @@ pub fn utc_stamp(s: u64) -> String {
     )
 }
 
+/// Silence after which the daemon advances its arrival timeline by itself
+/// ([`Core::advance_if_silent`]): with the 0.5 s input timeouts, stale health is published
+/// within about 0.9 s of the inputs stopping.
+const SILENCE_ADVANCE: Duration = Duration::from_millis(200);
+
 /// The running state of the loop.
 struct Core {
     feed: FramePipeline,
@@ -349,6 +354,31 @@ impl Core {
     fn advance(&mut self, ts: u64) {
         self.feed.advance(ts);
         self.publish();
+    }
+
+    /// While no input has moved the arrival timeline for [`SILENCE_ADVANCE`], it is
+    /// advanced to now (the stale health goes out on the wall clock), recorded as a
+    /// WHISKERD_TIMELINE marker of our own so that a replay advances at the same stamp.
+    fn advance_if_silent(&mut self, clock: &DaemonClock, system_id: u8) {
+        let now = clock.now_us();
+        let moved = self.feed.pipeline().watermark_us();
+        if now.saturating_sub(moved) < SILENCE_ADVANCE.as_micros() as u64 {
+            return;
+        }
+        let ts = self.stamp(now);
+        let header = MavHeader {
+            system_id: u32::from(system_id),
+            component_id: self.own_component,
+            sequence: self.own_seq,
+        };
+        self.own_seq = self.own_seq.wrapping_add(1);
+        let msg = MavMessage::WHISKERD_TIMELINE(d::WHISKERD_TIMELINE_DATA { time_usec: ts });
+        if let Some(w) = self.recorder.as_mut() {
+            if let Err(e) = w.write_message(ts, header, &msg) {
+                self.recording_failed(e);
+            }
+        }
+        self.advance(ts);
     }
 
     fn publish(&mut self) {
@@ -590,6 +620,7 @@ pub async fn run(
                 }
             }
             _ = housekeeping.tick() => {
+                core.advance_if_silent(&clock, identity.get().unwrap_or(0));
                 if let Some(w) = core.recorder.as_mut() {
                     if let Err(e) = w.flush_if_due() {
                         core.recording_failed(e);

@@ -398,7 +398,7 @@ pub struct FramePipeline {
 pub enum RecordedRole {
     /// Received (or read from our own sampler): fed to the frontend.
     Input,
-    /// Our own HEARTBEAT: advanced the arrival timeline.
+    /// Our own HEARTBEAT or WHISKERD_TIMELINE marker: advanced the arrival timeline.
     Heartbeat,
     /// Another message we sent (estimates, commands): not an input.
     Output,
@@ -445,7 +445,7 @@ impl FramePipeline {
         }
         match msg {
             MavMessage::WHISKER_RAW(_) => RecordedRole::Input,
-            MavMessage::HEARTBEAT(_) => RecordedRole::Heartbeat,
+            MavMessage::HEARTBEAT(_) | MavMessage::WHISKERD_TIMELINE(_) => RecordedRole::Heartbeat,
             _ => RecordedRole::Output,
         }
     }
