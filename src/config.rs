@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 
 mod daemon;
 pub mod exact;
-pub use daemon::{AirflowChoice, DaemonConfig, WhiskerSource};
+pub use daemon::{AirflowChoice, DaemonConfig, SigningConfig, WhiskerSource};
 
 /// A configuration error: which file, which key, what is wrong.
 #[derive(Debug, thiserror::Error)]

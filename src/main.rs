@@ -29,6 +29,8 @@ fn run(args: &[String]) -> anyhow::Result<()> {
         Some("check-config") => {
             let path = args.get(2).context("usage: whiskerd check-config FILE")?;
             let cfg = whiskerd::config::Config::load(path)?;
+            // The signing key, as `run` reads it (run this as the daemon's user).
+            whiskerd::daemon::run::signing_key(&cfg)?;
             println!(
                 "{path}: ok ({} rotors, {} whiskers, mass {} kg)",
                 cfg.rotors.len(),

@@ -34,6 +34,22 @@ pub enum AirflowChoice {
     Lstm,
 }
 
+/// The optional `[daemon.signing]` section: MAVLink 2 message signing on every link.
+#[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SigningConfig {
+    /// The file with the 32-byte secret key, raw or as 64 hex digits, relative to the
+    /// configuration file. Only its owner may access it (mode 600 or 400); the key itself
+    /// is never written in the configuration. Read when the daemon starts (and by
+    /// `check-config`). Required.
+    pub key_file: PathBuf,
+    /// Links that also accept unsigned frames, by connection string exactly as written in
+    /// `autopilot` or `outputs`; every other link accepts only frames signed with the key.
+    /// Every link signs what it sends either way. Default none.
+    #[serde(default)]
+    pub accept_unsigned: Vec<String>,
+}
+
 /// The `[daemon]` section.
 #[derive(Debug, Clone, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -106,6 +122,8 @@ pub struct DaemonConfig {
     pub record_dir: Option<PathBuf>,
     /// Rotate the recording at this size [MB]. Default 256.
     pub record_max_mb: f64,
+    /// MAVLink 2 signing; default: none (frames unsigned, signatures not checked).
+    pub signing: Option<SigningConfig>,
 }
 
 impl Default for DaemonConfig {
@@ -139,6 +157,7 @@ impl Default for DaemonConfig {
             ground_zero_s: 0.5,
             record_dir: None,
             record_max_mb: 256.0,
+            signing: None,
         }
     }
 }
@@ -235,6 +254,18 @@ impl DaemonConfig {
         if self.system_id == Some(0) {
             return v.fail("daemon.system_id", "must be 1..=255");
         }
+        if let Some(sc) = &self.signing {
+            // The key itself is read by `run` and `check-config` only: replay, sysid and
+            // the other tools use the configuration without it.
+            for (i, ep) in sc.accept_unsigned.iter().enumerate() {
+                if *ep != self.autopilot && !self.outputs.contains(ep) {
+                    return v.fail(
+                        &format!("daemon.signing.accept_unsigned[{i}]"),
+                        &format!("`{ep}` is neither the autopilot link nor one of the outputs"),
+                    );
+                }
+            }
+        }
         if self.airflow == AirflowChoice::Lstm {
             let Some(path) = &self.lstm_model else {
                 return v.fail(
@@ -249,14 +280,27 @@ impl DaemonConfig {
         Ok(())
     }
 
-    /// Makes a relative `lstm_model` relative to the configuration file's directory (done
+    /// Makes a relative `lstm_model` and `signing.key_file` relative to the configuration file's directory (done
     /// once, when the file is parsed).
     pub(super) fn resolve_paths(&mut self, config_file: &Path) {
-        if let Some(p) = self.lstm_model.as_mut() {
+        let dir = config_file.parent().unwrap_or(Path::new("."));
+        for p in self
+            .lstm_model
+            .iter_mut()
+            .chain(self.signing.iter_mut().map(|s| &mut s.key_file))
+        {
             if p.is_relative() {
-                *p = config_file.parent().unwrap_or(Path::new(".")).join(&*p);
+                *p = dir.join(&*p);
             }
         }
+    }
+
+    /// Whether the link on `endpoint` accepts only signed frames (signing configured and
+    /// the endpoint not in `accept_unsigned`).
+    pub fn signed_only(&self, endpoint: &str) -> bool {
+        self.signing
+            .as_ref()
+            .is_some_and(|s| !s.accept_unsigned.iter().any(|e| e == endpoint))
     }
 
     /// Reorder window [µs].
@@ -306,6 +350,7 @@ fn check_endpoint_syntax(s: &str) -> Result<(), String> {
 #[cfg(test)]
 mod tests {
     use crate::config::{Config, ConfigError};
+    use std::path::Path;
 
     const BASE: &str = include_str!("../../config/hexarotor.toml");
 
@@ -345,6 +390,46 @@ mod tests {
             c.daemon
                 .record_dir_for(std::path::Path::new("/etc/whiskerd/x.toml")),
             Some("/etc/whiskerd/rec".into())
+        );
+    }
+
+    #[test]
+    fn signing_section_resolved_and_endpoints_named() {
+        // No key file is read here (replay and sysid use the configuration without it).
+        let file = Path::new("/etc/whiskerd/whiskerd.toml");
+        let parse =
+            |section: &str| Config::from_toml_str(&format!("{BASE}\n[daemon]\n{section}\n"), file);
+        // Relative to the configuration file; both links signed-only by default.
+        let c = parse(
+            "outputs = [\"udpout:127.0.0.1:14550\"]\n[daemon.signing]\nkey_file = \"mavlink.key\"",
+        )
+        .unwrap();
+        assert_eq!(
+            c.daemon.signing.as_ref().unwrap().key_file,
+            Path::new("/etc/whiskerd/mavlink.key")
+        );
+        assert!(c.daemon.signed_only(&c.daemon.autopilot));
+        assert!(c.daemon.signed_only("udpout:127.0.0.1:14550"));
+        let c = parse(
+            "outputs = [\"udpout:127.0.0.1:14550\"]\n[daemon.signing]\nkey_file = \"/k\"\n\
+             accept_unsigned = [\"udpout:127.0.0.1:14550\"]",
+        )
+        .unwrap();
+        assert_eq!(c.daemon.signing.as_ref().unwrap().key_file, Path::new("/k"));
+        assert!(c.daemon.signed_only(&c.daemon.autopilot));
+        assert!(!c.daemon.signed_only("udpout:127.0.0.1:14550"));
+        assert!(!parse("").unwrap().daemon.signed_only("udpin:0.0.0.0:14540"));
+        // Refused: no key file, an unknown endpoint, a key in the configuration itself.
+        assert!(key_of(parse("[daemon.signing]")).contains("key_file"));
+        assert_eq!(
+            key_of(parse(
+                "[daemon.signing]\nkey_file = \"k\"\naccept_unsigned = [\"udpout:1.2.3.4:5\"]"
+            )),
+            "daemon.signing.accept_unsigned[0]"
+        );
+        assert!(
+            key_of(parse("[daemon.signing]\nkey_file = \"k\"\nkey = \"0102\""))
+                .contains("unknown field")
         );
     }
 

@@ -32,6 +32,7 @@ use tokio::sync::mpsc;
 use crate::config::{Config, WhiskerSource};
 use crate::daemon::notify::Notifier;
 use crate::dialect::{self as d, MavMessage};
+use crate::link::signing::{KeyError, SigningKey, SigningSetup};
 use crate::link::streams::StreamRates;
 use crate::link::{self, Endpoint, LinkConfig, LinkEvent, LinkHandle, LinkRole, SourceId};
 use crate::pipeline::frontend::{decoder_config, FramePipeline, FrontendCounters};
@@ -64,6 +65,9 @@ pub enum DaemonError {
     /// The whisker source `i2c` needs a sampler and none was given.
     #[error("whisker source is `i2c` but no sampler is running")]
     NoSampler,
+    /// The MAVLink signing key cannot be used.
+    #[error("daemon.signing.key_file")]
+    SigningKey(#[from] KeyError),
 }
 
 /// The daemon's clock: monotonic, expressed as UNIX µs.
@@ -156,6 +160,8 @@ pub struct RunSummary {
     pub pipeline: PipelineCounters,
     /// Autopilot link counters.
     pub link: link::CounterSnapshot,
+    /// Counters of each output link, in the order of `outputs`.
+    pub outputs: Vec<link::CounterSnapshot>,
     /// Messages published (to all outputs).
     pub published: u64,
     /// Whisker cycles received from the sampler.
@@ -173,8 +179,36 @@ fn parse_endpoint(key: &str, s: &str) -> Result<Endpoint, DaemonError> {
     })
 }
 
-/// The autopilot link's configuration for `cfg`.
-pub fn autopilot_link_config(cfg: &Config, clock: &DaemonClock) -> Result<LinkConfig, DaemonError> {
+/// The signing of the link on `endpoint` (link id `link_id`), if `[daemon.signing]` is
+/// configured; `key` is its key, loaded once.
+fn signing_setup(
+    cfg: &Config,
+    key: Option<&SigningKey>,
+    endpoint: &str,
+    link_id: u8,
+) -> Option<SigningSetup> {
+    key.map(|key| SigningSetup {
+        key: key.clone(),
+        link_id,
+        signed_only: cfg.daemon.signed_only(endpoint),
+    })
+}
+
+/// The signing key of `[daemon.signing]`, if configured.
+pub fn signing_key(cfg: &Config) -> Result<Option<SigningKey>, DaemonError> {
+    match &cfg.daemon.signing {
+        Some(s) => Ok(Some(SigningKey::load(&s.key_file)?)),
+        None => Ok(None),
+    }
+}
+
+/// The autopilot link's configuration for `cfg` (signing link id 0; the outputs take
+/// 1, 2, … in their order).
+pub fn autopilot_link_config(
+    cfg: &Config,
+    clock: &DaemonClock,
+    key: Option<&SigningKey>,
+) -> Result<LinkConfig, DaemonError> {
     let dc = &cfg.daemon;
     let mut lc = LinkConfig::autopilot(parse_endpoint("daemon.autopilot", &dc.autopilot)?);
     let mut extra_sources = Vec::new();
@@ -201,6 +235,7 @@ pub fn autopilot_link_config(cfg: &Config, clock: &DaemonClock) -> Result<LinkCo
     lc.component_id = dc.component_id;
     lc.decoder = decoder_config(cfg);
     lc.forward_frames = true;
+    lc.signing = signing_setup(cfg, key, &dc.autopilot, 0);
     lc.epoch = tokio::time::Instant::from_std(clock.epoch());
     Ok(lc)
 }
@@ -515,15 +550,17 @@ pub async fn run(
     for (i, s) in dc.outputs.iter().enumerate() {
         output_cfgs.push(parse_endpoint(&format!("daemon.outputs[{i}]"), s)?);
     }
-    let ap_cfg = autopilot_link_config(&cfg, &clock)?;
+    let key = signing_key(&cfg)?;
+    let ap_cfg = autopilot_link_config(&cfg, &clock, key.as_ref())?;
     let mut ap: LinkHandle = link::spawn(ap_cfg);
     let identity = ap.identity();
     let mut fanout = link::OutputFanout::new();
     fanout.add(ap.sender());
     let mut outputs = Vec::new();
-    for ep in output_cfgs {
+    for (i, ep) in output_cfgs.into_iter().enumerate() {
         let mut lc = LinkConfig::output(ep, identity.clone());
         lc.component_id = dc.component_id;
+        lc.signing = signing_setup(&cfg, key.as_ref(), &dc.outputs[i], (i + 1).min(255) as u8);
         lc.epoch = tokio::time::Instant::from_std(clock.epoch());
         let h = link::spawn(lc);
         fanout.add(h.sender());
@@ -649,7 +686,9 @@ pub async fn run(
     // recorded and fed as usual (their outputs have nowhere to go any more).
     let ap_counters = ap.counters_ref();
     let rest = ap.shutdown_and_drain().await;
+    let mut output_counters = Vec::new();
     for o in outputs {
+        output_counters.push(o.counters());
         o.shutdown().await;
     }
     core.fanout = link::OutputFanout::new();
@@ -674,6 +713,7 @@ pub async fn run(
         frontend: *core.feed.frontend().counters(),
         pipeline: *core.feed.pipeline().counters(),
         link: link_counters,
+        outputs: output_counters,
         published: core.published,
         whisker_cycles: core.whisker_cycles,
         ..RunSummary::default()

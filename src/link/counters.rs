@@ -36,7 +36,7 @@ macro_rules! counters {
 counters! {
     /// Bytes received.
     rx_bytes,
-    /// Valid frames received (any source).
+    /// Frames with a valid checksum received (any source; signing rejections included).
     rx_frames,
     /// Bytes skipped between frames (noise, start-up).
     rx_junk_bytes,
@@ -52,6 +52,16 @@ counters! {
     rx_unsupported,
     /// Valid frames not from an accepted source (another system or component).
     rx_ignored_source,
+    /// Unsigned (or MAVLink 1) frames dropped by a signed-only link.
+    rx_unsigned,
+    /// Signed frames dropped for a wrong signature (another key, or altered).
+    rx_bad_signature,
+    /// Signed frames dropped as replays: a timestamp not newer than its stream's last, or
+    /// a new stream more than a minute behind the link's clock.
+    rx_replayed,
+    /// Received frames with the daemon's own component id (any system): dropped, never
+    /// recorded (impersonation, a routing loop, or another vehicle's onboard computer).
+    rx_own_component,
     /// Receive errors of the transport (UDP: counted and continued).
     rx_io_errors,
     /// Input events delivered.
@@ -104,6 +114,11 @@ impl CounterSnapshot {
             + self.rx_truncated
             + self.rx_bad_payload
             + self.rx_unsupported
+    }
+
+    /// All frames the signing check dropped.
+    pub fn rx_signing_rejects(&self) -> u64 {
+        self.rx_unsigned + self.rx_bad_signature + self.rx_replayed
     }
 }
 

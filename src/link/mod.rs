@@ -15,7 +15,8 @@
 //! - [`timesync`]: the autopilot-clock → daemon-clock offset estimator.
 //! - [`outputs`]: HEARTBEAT, COMMAND_LONG, STATUSTEXT, WIND_COV, WIND, DEBUG_VECT,
 //!   AIRFLOW_ESTIMATE builders.
-//! - [`counters`]: rx/tx/error/reconnect counters.
+//! - [`signing`]: MAVLink 2 signing: the key file, signed sending, the signed-only check.
+//! - [`counters`]: rx/tx/error/reconnect/signing counters.
 //!
 //! Why not the `mavlink` crate's `connect_async` connections: their readers drop
 //! CRC-invalid frames silently (and the UDP one retries every error), so nothing could be
@@ -28,6 +29,7 @@ pub mod framing;
 pub mod inputs;
 pub mod outputs;
 pub mod params;
+pub mod signing;
 pub mod streams;
 pub mod task;
 pub mod timesync;

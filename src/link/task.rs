@@ -5,10 +5,11 @@
 use super::backoff::Backoff;
 use super::counters::{add, inc, CounterSnapshot, LinkCounters};
 use super::endpoint::Endpoint;
-use super::framing::{encode_v2, Decoded, FrameDecoder, FrameError};
+use super::framing::{encode_v2, Decoded, DecodedFrame, FrameDecoder, FrameError};
 use super::inputs::{DecodeOutcome, Decoder, DecoderConfig, InputEvent};
 use super::outputs;
 use super::params::{self, AutopilotParams, ParamReader, ParamReaderConfig};
+use super::signing::{LinkSigning, SigningSetup, Verdict};
 use super::streams::{
     stream_set, Autopilot, RequesterConfig, StreamRates, StreamRequester, StreamState,
 };
@@ -113,6 +114,9 @@ pub struct LinkConfig {
     pub event_queue: usize,
     /// Capacity of the outgoing queue (default 256).
     pub out_queue: usize,
+    /// MAVLink 2 signing: sign every frame sent and check every frame received (default:
+    /// none, frames go out unsigned and signatures are not checked).
+    pub signing: Option<SigningSetup>,
     /// The daemon's clock epoch: event times are µs since it.
     pub epoch: Instant,
 }
@@ -154,6 +158,7 @@ impl LinkConfig {
             forward_frames: false,
             event_queue: 4096,
             out_queue: 256,
+            signing: None,
             epoch: Instant::now(),
         }
     }
@@ -380,6 +385,20 @@ struct LinkTask {
     param_reader: Option<ParamReader>,
     sequence: u8,
     backoff: Backoff,
+    signing: Option<LinkSigning>,
+    /// Signing rejections logged at most every 5 s.
+    reject_log: crate::log_limit::RateLimit,
+    /// Frames claiming our own ids logged at most every 5 s.
+    own_id_log: crate::log_limit::RateLimit,
+}
+
+/// A HEARTBEAT of a flight controller (not a ground station or another companion).
+fn is_flight_controller(hb: &d::HEARTBEAT_DATA) -> bool {
+    hb.autopilot != d::MavAutopilot::MAV_AUTOPILOT_INVALID
+        && !matches!(
+            hb.mavtype,
+            d::MavType::MAV_TYPE_GCS | d::MavType::MAV_TYPE_ONBOARD_CONTROLLER
+        )
 }
 
 fn wall_us() -> u64 {
@@ -400,6 +419,7 @@ impl LinkTask {
     ) -> Self {
         let decoder = Decoder::new(cfg.decoder.clone());
         let backoff = Backoff::new(cfg.backoff_initial, cfg.backoff_max, 2.0);
+        let signing = cfg.signing.as_ref().map(LinkSigning::new);
         Self {
             cfg,
             counters,
@@ -414,6 +434,9 @@ impl LinkTask {
             param_reader: None,
             sequence: 0,
             backoff,
+            signing,
+            reject_log: crate::log_limit::RateLimit::new(5_000_000),
+            own_id_log: crate::log_limit::RateLimit::new(5_000_000),
         }
     }
 
@@ -643,7 +666,10 @@ impl LinkTask {
             component_id: self.cfg.component_id,
             sequence: self.sequence,
         };
-        let raw = encode_v2(header, msg);
+        let raw = match &mut self.signing {
+            Some(s) => s.encode(header, msg),
+            None => encode_v2(header, msg),
+        };
         if raw.is_empty() {
             inc(&self.counters.tx_errors);
             return Ok(());
@@ -696,6 +722,22 @@ impl LinkTask {
             match d {
                 Decoded::Frame(f) => {
                     inc(&self.counters.rx_frames);
+                    match self.signature_check(&f) {
+                        Verdict::Accepted => {}
+                        Verdict::Stale if self.learn_identity_from_stale(&f) => {
+                            // Our signed HEARTBEAT at once, so that the autopilot's
+                            // signing clock catches up with ours.
+                            t.adopt_sender();
+                            self.send(t, &outputs::heartbeat()).await?;
+                            continue;
+                        }
+                        _ => continue,
+                    }
+                    if self.claims_own_id(&f) {
+                        continue;
+                    }
+                    // udpin: replies go to the sender of an accepted frame only.
+                    t.adopt_sender();
                     self.backoff.reset();
                     let rx_us = self.now_us();
                     let sys = f.header.system_id.min(255) as u8;
@@ -731,6 +773,103 @@ impl LinkTask {
         Ok(())
     }
 
+    /// The signing check of one received frame (always accepted without signing); a
+    /// refused frame is counted, logged (rate-limited) and goes no further: not decoded,
+    /// not recorded.
+    fn signature_check(&mut self, f: &DecodedFrame<MavMessage>) -> Verdict {
+        let Some(s) = &mut self.signing else {
+            return Verdict::Accepted;
+        };
+        let verdict = s.check(&f.raw);
+        let c = &self.counters;
+        let (counter, what) = match verdict {
+            Verdict::Accepted => return verdict,
+            Verdict::Unsigned => (&c.rx_unsigned, "unsigned frame on a signed-only link"),
+            Verdict::BadSignature => (&c.rx_bad_signature, "frame with a wrong signature"),
+            Verdict::Replayed => (&c.rx_replayed, "replayed signed frame"),
+            Verdict::Stale => (
+                &c.rx_replayed,
+                "signed frame more than a minute behind this link's clock (a replay, or the \
+                 sender's signing clock is behind)",
+            ),
+        };
+        inc(counter);
+        if let Some(suppressed) = self.reject_log.allow(self.now_us().max(0) as u64) {
+            tracing::warn!(
+                endpoint = %self.cfg.endpoint,
+                system = f.header.system_id,
+                component = f.header.component_id,
+                msg = f.msg.message_name(),
+                suppressed,
+                "dropped {what}"
+            );
+        }
+        verdict
+    }
+
+    /// A flight controller's HEARTBEAT signed with the key but stale, while our system id
+    /// is unknown: its signing clock is behind ours (an autopilot without GPS time starts
+    /// from the clock it saved when last powered). It catches up from the first signed
+    /// frame of ours it accepts, but we send nothing before we know our system id: take
+    /// the id from this HEARTBEAT (the frame itself stays dropped). True if taken.
+    fn learn_identity_from_stale(&mut self, f: &DecodedFrame<MavMessage>) -> bool {
+        let LinkRole::Autopilot {
+            system_id,
+            component_id,
+            ..
+        } = &self.cfg.role
+        else {
+            return false;
+        };
+        let MavMessage::HEARTBEAT(hb) = &f.msg else {
+            return false;
+        };
+        let sys = f.header.system_id.min(255) as u8;
+        let comp = f.header.component_id;
+        if self.cfg.identity.get().is_some()
+            || !is_flight_controller(hb)
+            || system_id.is_some_and(|s| s != sys)
+            || component_id.is_some_and(|c| c != comp)
+        {
+            return false;
+        }
+        tracing::warn!(
+            system_id = sys,
+            component_id = comp,
+            "the autopilot's signing clock is more than a minute behind ours: its frames \
+             are dropped until it has had our signed HEARTBEAT (system id taken from its \
+             signed HEARTBEAT)"
+        );
+        self.cfg.identity.set(sys);
+        self.update_status(|s| s.system_id = Some(sys));
+        true
+    }
+
+    /// A received frame with the daemon's own component id (from any system): dropped,
+    /// counted, never recorded, so that nothing received can pass for the daemon's own
+    /// output or its own whisker readings. Logged (rate-limited) when it also carries our
+    /// system id (impersonation, or a routing loop).
+    fn claims_own_id(&mut self, f: &DecodedFrame<MavMessage>) -> bool {
+        if f.header.component_id != self.cfg.component_id {
+            return false;
+        }
+        inc(&self.counters.rx_own_component);
+        let sys = f.header.system_id.min(255) as u8;
+        if self.cfg.identity.get().is_none_or(|s| s == sys) {
+            if let Some(suppressed) = self.own_id_log.allow(self.now_us().max(0) as u64) {
+                tracing::warn!(
+                    endpoint = %self.cfg.endpoint,
+                    system = f.header.system_id,
+                    component = f.header.component_id,
+                    msg = f.msg.message_name(),
+                    suppressed,
+                    "dropped a received frame that carries the daemon's own ids"
+                );
+            }
+        }
+        true
+    }
+
     async fn on_message(
         &mut self,
         sys: u8,
@@ -755,11 +894,7 @@ impl LinkTask {
         };
         if self.autopilot.is_none() {
             if let MavMessage::HEARTBEAT(hb) = msg {
-                let is_fc = hb.autopilot != d::MavAutopilot::MAV_AUTOPILOT_INVALID
-                    && !matches!(
-                        hb.mavtype,
-                        d::MavType::MAV_TYPE_GCS | d::MavType::MAV_TYPE_ONBOARD_CONTROLLER
-                    );
+                let is_fc = is_flight_controller(hb);
                 let matches =
                     cfg_sys.is_none_or(|s| s == sys) && cfg_comp.is_none_or(|c| c == comp);
                 if is_fc && matches {
@@ -909,10 +1044,14 @@ mod tests {
             self.send_raw(&f).await;
         }
         async fn recv(&mut self) -> (MavHeader, MavMessage) {
+            let f = self.recv_frame().await;
+            (f.header, f.msg)
+        }
+        async fn recv_frame(&mut self) -> DecodedFrame<MavMessage> {
             let mut buf = [0u8; 2048];
             loop {
                 if let Some(Decoded::Frame(f)) = self.dec.next_frame::<MavMessage>() {
-                    return (f.header, f.msg);
+                    return f;
                 }
                 let (n, from) = self.sock.recv_from(&mut buf).await.unwrap();
                 self.to.get_or_insert(from);
@@ -976,6 +1115,20 @@ mod tests {
                 _ => continue,
             }
         }
+    }
+
+    /// The next HEARTBEAT the peer receives.
+    async fn next_heartbeat(peer: &mut Peer) -> DecodedFrame<MavMessage> {
+        timeout(T, async {
+            loop {
+                let f = peer.recv_frame().await;
+                if matches!(f.msg, MavMessage::HEARTBEAT(_)) {
+                    return f;
+                }
+            }
+        })
+        .await
+        .unwrap()
     }
 
     #[tokio::test(start_paused = true)]
@@ -1185,6 +1338,213 @@ mod tests {
         assert_eq!(c.inputs, 3);
         assert_eq!(c.rx_ignored_source, 4); // GCS heartbeat, (43,1), (42,2), (43,158)
         assert_eq!(c.rx_frames, 8);
+        link.shutdown().await;
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn signed_only_link_drops_every_unsigned_wrong_key_and_replayed_frame() {
+        use crate::link::signing::SigningKey;
+        let key = SigningKey::from_bytes([0x5a; 32]);
+        let setup = |key: &SigningKey, link_id| SigningSetup {
+            key: key.clone(),
+            link_id,
+            signed_only: true,
+        };
+        let (mut link, mut ap) = udpin_link(|c| {
+            if let LinkRole::Autopilot {
+                request_streams, ..
+            } = &mut c.role
+            {
+                *request_streams = false;
+            }
+            c.forward_frames = true;
+            c.signing = Some(setup(&key, 0));
+        })
+        .await;
+        // The autopilot signs with the same key; a spoofer with another one, from another
+        // address.
+        let mut autopilot = LinkSigning::new(&setup(&key, 2));
+        let mut spoofer = LinkSigning::new(&setup(&SigningKey::from_bytes([0xa5; 32]), 2));
+        let mut spoof = Peer::new().await;
+        spoof.to = ap.to;
+        let h = |seq: u32| MavHeader {
+            system_id: 1,
+            component_id: 1,
+            sequence: seq as u8,
+        };
+        let hb = autopilot.encode(h(0), &fc_heartbeat(d::MavAutopilot::MAV_AUTOPILOT_PX4));
+        ap.send_raw(&hb).await;
+        // What the link sends is signed with its link id and verifies under the key (and
+        // not under another).
+        let f = next_heartbeat(&mut ap).await;
+        assert_eq!(f.raw[2] & 1, 1, "unsigned HEARTBEAT sent");
+        assert_eq!(f.raw[f.raw.len() - 13], 0, "link id");
+        assert_eq!(
+            LinkSigning::new(&setup(&key, 9)).check(&f.raw),
+            Verdict::Accepted
+        );
+        assert_eq!(spoofer.check(&f.raw), Verdict::BadSignature);
+        // Rounds of one datagram each from the autopilot: its next IMU frame (t = i ms),
+        // then an unsigned one, a MAVLink 1 one, one signed with another key, the previous
+        // round's good frame again, one with the daemon's own ids signed with the key and
+        // this round's good frame again (t ≥ 1000 s on every bad one). Between rounds,
+        // the spoofer's datagram of the same bad frames from its own address.
+        const N: u32 = 100;
+        let mut prev: Option<Vec<u8>> = None;
+        let mut sent_good = vec![hb];
+        let mut recorded = Vec::new();
+        // The next IMU input; the frames handed to the recorder meanwhile are kept.
+        async fn next_imu(link: &mut LinkHandle, recorded: &mut Vec<Vec<u8>>) -> u64 {
+            loop {
+                match timeout(T, link.events.recv()).await.unwrap().unwrap() {
+                    LinkEvent::Received(r) => recorded.push(r.raw),
+                    LinkEvent::Input(InputEvent::Imu(i)) => return i.remote_time_us,
+                    _ => {}
+                }
+            }
+        }
+        let own = MavHeader {
+            system_id: 1,
+            component_id: DEFAULT_COMPONENT_ID,
+            sequence: 0,
+        };
+        for i in 1..=N {
+            let good = autopilot.encode(h(i), &scaled_imu(i, -1000));
+            let bad_t = 1_000_000 + i;
+            let mut v1 = Vec::new();
+            mavlink_core::write_v1_msg(&mut v1, h(i), &scaled_imu(bad_t, 0)).unwrap();
+            let bad = [
+                encode_v2(h(i), &scaled_imu(bad_t, 0)),
+                v1,
+                spoofer.encode(h(i), &scaled_imu(bad_t, 0)),
+            ]
+            .concat();
+            spoof.send_raw(&bad).await;
+            let mut datagram = [good.clone(), bad].concat();
+            if let Some(p) = &prev {
+                datagram.extend_from_slice(p);
+            }
+            datagram.extend_from_slice(&autopilot.encode(own, &scaled_imu(bad_t, 0)));
+            datagram.extend_from_slice(&good);
+            ap.send_raw(&datagram).await;
+            assert_eq!(
+                next_imu(&mut link, &mut recorded).await,
+                u64::from(i) * 1000
+            );
+            sent_good.push(good.clone());
+            prev = Some(good);
+        }
+        // A last good frame: nothing bad is queued before it.
+        let last = autopilot.encode(h(0), &scaled_imu(N + 1, -1000));
+        ap.send_raw(&last).await;
+        assert_eq!(
+            next_imu(&mut link, &mut recorded).await,
+            u64::from(N + 1) * 1000
+        );
+        sent_good.push(last);
+        let n = u64::from(N);
+        let c = link.counters();
+        assert_eq!(c.inputs, n + 1);
+        // Each round: 2 + 2 unsigned, 1 + 1 wrong key, 1 (none in the first) + 1 replays.
+        assert_eq!(c.rx_unsigned, 4 * n);
+        assert_eq!(c.rx_bad_signature, 2 * n);
+        assert_eq!(c.rx_replayed, 2 * n - 1);
+        assert_eq!(c.rx_signing_rejects(), 8 * n - 1);
+        assert_eq!(c.rx_own_component, n);
+        assert_eq!(c.rx_frames, 10 * n + 1);
+        assert_eq!(c.rx_ignored_source, 0);
+        // Only the accepted frames reach the recorder, each once, byte for byte.
+        assert_eq!(recorded, sent_good);
+        // The spoofer's datagrams do not take the link's replies: after one more, read
+        // by the link, they still go to the autopilot, and none went to the spoofer.
+        let mut v1 = Vec::new();
+        mavlink_core::write_v1_msg(&mut v1, h(0), &scaled_imu(0, 0)).unwrap();
+        spoof.send_raw(&v1).await;
+        timeout(T, async {
+            while link.counters().rx_unsigned == 4 * n {
+                tokio::time::sleep(Duration::from_millis(10)).await;
+            }
+        })
+        .await
+        .unwrap();
+        next_heartbeat(&mut ap).await;
+        let mut buf = [0u8; 512];
+        assert!(spoof.sock.try_recv_from(&mut buf).is_err());
+        link.shutdown().await;
+    }
+
+    /// An autopilot whose signing clock is far behind (no GPS time yet): its frames are
+    /// stale to the daemon, but the daemon still learns its system id from the signed
+    /// HEARTBEAT and sends its own; once the autopilot has caught up, it is detected.
+    #[tokio::test(start_paused = true)]
+    async fn autopilot_with_a_signing_clock_behind_catches_up() {
+        use crate::link::signing::{encode_signed, ticks_now, SigningKey, NEW_STREAM_WINDOW};
+        let key = SigningKey::from_bytes([0x33; 32]);
+        let (mut link, mut ap) = udpin_link(|c| {
+            if let LinkRole::Autopilot {
+                request_streams, ..
+            } = &mut c.role
+            {
+                *request_streams = false;
+            }
+            c.read_params = false;
+            c.signing = Some(SigningSetup {
+                key: key.clone(),
+                link_id: 0,
+                signed_only: true,
+            });
+        })
+        .await;
+        let h = MavHeader {
+            system_id: 7,
+            component_id: 1,
+            sequence: 0,
+        };
+        let hb = fc_heartbeat(d::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA);
+        // A day behind; a ground station's stale HEARTBEAT does not give the id.
+        let behind = ticks_now() - 24 * 60 * NEW_STREAM_WINDOW;
+        let gcs = MavMessage::HEARTBEAT(d::HEARTBEAT_DATA {
+            mavtype: d::MavType::MAV_TYPE_GCS,
+            autopilot: d::MavAutopilot::MAV_AUTOPILOT_INVALID,
+            ..Default::default()
+        });
+        let gcs_h = MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: 0,
+        };
+        ap.send_raw(&encode_signed(&key, 1, behind, gcs_h, &gcs))
+            .await;
+        tokio::time::sleep(Duration::from_millis(1500)).await;
+        assert_eq!(link.identity().get(), None);
+        ap.send_raw(&encode_signed(&key, 1, behind + 1, h, &hb))
+            .await;
+        // Our signed HEARTBEAT, as system 7, at once; the autopilot is not detected yet.
+        let f = timeout(T, ap.recv_frame()).await.unwrap();
+        assert!(matches!(f.msg, MavMessage::HEARTBEAT(_)));
+        assert_eq!(f.header.system_id, 7);
+        assert_eq!(f.raw[2] & 1, 1);
+        assert_eq!(link.status().autopilot, None);
+        let c = link.counters();
+        assert_eq!(c.rx_replayed, 2);
+        // The autopilot takes our timestamp (as the MAVLink C library does): its next
+        // frames are current and accepted.
+        let mut ts = [0u8; 8];
+        ts[..6].copy_from_slice(&f.raw[f.raw.len() - 12..f.raw.len() - 6]);
+        let caught_up = u64::from_le_bytes(ts) + 1;
+        ap.send_raw(&encode_signed(&key, 1, caught_up, h, &hb))
+            .await;
+        let info = timeout(T, async {
+            loop {
+                if let LinkEvent::AutopilotDetected(i) = link.events.recv().await.unwrap() {
+                    return i;
+                }
+            }
+        })
+        .await
+        .unwrap();
+        assert_eq!((info.system_id, info.component_id), (7, 1));
+        assert_eq!(link.counters().rx_replayed, 2);
         link.shutdown().await;
     }
 

@@ -31,13 +31,16 @@ pub trait Transport: Send {
     fn is_datagram(&self) -> bool;
 }
 
-/// UDP: `udpin` replies to the most recent sender, `udpout` sends to a fixed address
-/// (and accepts datagrams from anyone, as MAVLink routers do).
+/// UDP: `udpin` replies to the most recent sender of an accepted frame (see
+/// [`AnyTransport::adopt_sender`]), `udpout` sends to a fixed address (and accepts
+/// datagrams from anyone, as MAVLink routers do).
 #[derive(Debug)]
 pub struct UdpTransport {
     socket: UdpSocket,
     peer: Option<SocketAddr>,
     learn_peer: bool,
+    /// The sender of the last datagram received.
+    last_from: Option<SocketAddr>,
 }
 
 impl UdpTransport {
@@ -50,9 +53,7 @@ impl UdpTransport {
 impl Transport for UdpTransport {
     async fn recv(&mut self, buf: &mut [u8]) -> io::Result<usize> {
         let (n, from) = self.socket.recv_from(buf).await?;
-        if self.learn_peer {
-            self.peer = Some(from);
-        }
+        self.last_from = Some(from);
         Ok(n)
     }
 
@@ -130,6 +131,19 @@ impl Transport for AnyTransport {
     }
 }
 
+impl AnyTransport {
+    /// The last datagram held a frame the link accepted: `udpin` replies to its sender
+    /// from now on (a datagram of junk, or of frames the link refused, cannot redirect
+    /// them). Nothing to do for the other transports.
+    pub fn adopt_sender(&mut self) {
+        if let AnyTransport::Udp(u) = self {
+            if u.learn_peer && u.last_from.is_some() {
+                u.peer = u.last_from;
+            }
+        }
+    }
+}
+
 async fn resolve(hp: &HostPort) -> io::Result<SocketAddr> {
     tokio::net::lookup_host(hp.to_socket_string())
         .await?
@@ -155,6 +169,7 @@ pub async fn open(
                 socket,
                 peer: None,
                 learn_peer: true,
+                last_from: None,
             }))
         }
         Endpoint::UdpOut(hp) => {
@@ -169,6 +184,7 @@ pub async fn open(
                 socket,
                 peer: Some(dest),
                 learn_peer: false,
+                last_from: None,
             }))
         }
         Endpoint::TcpOut(hp) => {
