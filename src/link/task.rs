@@ -1341,6 +1341,70 @@ mod tests {
         link.shutdown().await;
     }
 
+    /// WHISKER_RAW and HEARTBEAT claiming the daemon's component id (its own system, or
+    /// another): dropped before anything else, counted, not handed to the recorder, even
+    /// with the daemon's own component configured as an extra source.
+    #[tokio::test(start_paused = true)]
+    async fn frames_with_our_component_id_are_dropped_unrecorded() {
+        let (mut link, mut ap) = udpin_link(|c| {
+            if let LinkRole::Autopilot {
+                extra_sources,
+                request_streams,
+                ..
+            } = &mut c.role
+            {
+                *request_streams = false;
+                extra_sources.push(SourceId {
+                    system_id: None,
+                    component_id: DEFAULT_COMPONENT_ID,
+                });
+            }
+            c.forward_frames = true;
+        })
+        .await;
+        let whisker = MavMessage::WHISKER_RAW(d::WHISKER_RAW_DATA {
+            time_usec: 5_000,
+            bz: 1234.0,
+            sensor_id: 1,
+            status: d::WhiskerStatus::WHISKER_STATUS_OK,
+            ..Default::default()
+        });
+        let own_hb = MavMessage::HEARTBEAT(d::HEARTBEAT_DATA {
+            mavtype: d::MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+            autopilot: d::MavAutopilot::MAV_AUTOPILOT_INVALID,
+            ..Default::default()
+        });
+        ap.send(42, 1, &fc_heartbeat(d::MavAutopilot::MAV_AUTOPILOT_PX4))
+            .await;
+        for sys in [42, 7] {
+            ap.send(sys, DEFAULT_COMPONENT_ID, &whisker).await;
+            ap.send(sys, DEFAULT_COMPONENT_ID, &own_hb).await;
+        }
+        ap.send(42, 1, &scaled_imu(30, -1000)).await;
+        let mut received = Vec::new();
+        let imu = timeout(T, async {
+            loop {
+                match link.events.recv().await.unwrap() {
+                    LinkEvent::Received(r) => {
+                        received.push((r.header.system_id, r.header.component_id))
+                    }
+                    LinkEvent::Input(e) => return e,
+                    _ => {}
+                }
+            }
+        })
+        .await
+        .unwrap();
+        assert!(matches!(imu, InputEvent::Imu(i) if i.remote_time_us == 30_000));
+        assert_eq!(received, vec![(42, 1), (42, 1)]);
+        let c = link.counters();
+        assert_eq!(c.rx_own_component, 4);
+        assert_eq!(c.rx_frames, 6);
+        assert_eq!(c.inputs, 1);
+        assert_eq!(c.rx_ignored_source, 0);
+        link.shutdown().await;
+    }
+
     #[tokio::test(start_paused = true)]
     async fn signed_only_link_drops_every_unsigned_wrong_key_and_replayed_frame() {
         use crate::link::signing::SigningKey;
