@@ -116,6 +116,18 @@ fn daemon_talks_signed_mavlink_to_pymavlink_and_drops_the_rest() {
         "{accepted} of {} signed frames accepted: {c:?}",
         n("signed")
     );
+    eprintln!(
+        "signed-only link: dropped {}/{} unsigned, {}/{} wrong-key, {}/{} replayed; \
+         accepted {accepted} of {} signed; {} frames of the daemon verified by pymavlink",
+        c.rx_unsigned,
+        n("unsigned"),
+        c.rx_bad_signature,
+        n("wrong_key"),
+        c.rx_replayed,
+        n("replayed"),
+        n("signed"),
+        n("received")
+    );
     assert_eq!(c.rx_own_component, 0, "{c:?}");
     assert_eq!(c.rx_crc_errors + c.rx_truncated, 0, "{c:?}");
     assert!(c.tx_frames >= n("received"), "{c:?}");

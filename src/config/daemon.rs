@@ -63,9 +63,10 @@ pub struct DaemonConfig {
     pub system_id: Option<u8>,
     /// Our MAVLink component id. Default 191 (MAV_COMP_ID_ONBOARD_COMPUTER).
     pub component_id: u8,
-    /// Autopilot system id to accept; default: the first flight controller heard.
+    /// Autopilot system id to accept; default: any flight controller, the first one heard
+    /// until another one streams inputs while it has sent none for 2 s.
     pub autopilot_system_id: Option<u8>,
-    /// Autopilot component id to accept; default: the first flight controller heard.
+    /// Autopilot component id to accept; default: any, as for `autopilot_system_id`.
     pub autopilot_component_id: Option<u8>,
     /// Request the input streams with MAV_CMD_SET_MESSAGE_INTERVAL. Default true.
     pub request_streams: bool,

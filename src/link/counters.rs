@@ -88,6 +88,9 @@ counters! {
     connect_failures,
     /// Autopilot clock resets (reboots) seen by the time alignment.
     clock_resets,
+    /// Autopilot re-selections: another flight controller streamed inputs while the
+    /// selected one sent none.
+    autopilot_reselections,
     /// Requested streams that stopped while the autopilot's HEARTBEAT was heard (silent
     /// episodes of the stream watchdog, `streams` module).
     stream_stops,

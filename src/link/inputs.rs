@@ -275,6 +275,25 @@ impl RejectReason {
     }
 }
 
+/// The autopilot is re-selected when it has sent no input stream for this long while
+/// another flight controller does [µs] (the link and the frontend apply the same rule).
+pub const AUTOPILOT_RESELECT_AFTER_US: u64 = 2_000_000;
+
+/// Messages that carry the estimator's inputs (what an autopilot streams).
+pub fn is_input_stream(msg: &MavMessage) -> bool {
+    matches!(
+        msg,
+        MavMessage::ATTITUDE_QUATERNION(_)
+            | MavMessage::LOCAL_POSITION_NED(_)
+            | MavMessage::ODOMETRY(_)
+            | MavMessage::HIGHRES_IMU(_)
+            | MavMessage::SCALED_IMU(_)
+            | MavMessage::RAW_IMU(_)
+            | MavMessage::SERVO_OUTPUT_RAW(_)
+            | MavMessage::ACTUATOR_OUTPUT_STATUS(_)
+    )
+}
+
 /// The result of [`Decoder::decode`].
 #[derive(Debug, Clone, PartialEq)]
 pub enum DecodeOutcome {

@@ -6,7 +6,9 @@ use super::backoff::Backoff;
 use super::counters::{add, inc, CounterSnapshot, LinkCounters};
 use super::endpoint::Endpoint;
 use super::framing::{encode_v2, Decoded, DecodedFrame, FrameDecoder, FrameError};
-use super::inputs::{DecodeOutcome, Decoder, DecoderConfig, InputEvent};
+use super::inputs::{
+    is_input_stream, DecodeOutcome, Decoder, DecoderConfig, InputEvent, AUTOPILOT_RESELECT_AFTER_US,
+};
 use super::outputs;
 use super::params::{self, AutopilotParams, ParamReader, ParamReaderConfig};
 use super::signing::{LinkSigning, SigningSetup, Verdict};
@@ -65,10 +67,10 @@ pub struct SourceId {
 pub enum LinkRole {
     /// The autopilot link: learns the autopilot, requests streams, decodes inputs.
     Autopilot {
-        /// Autopilot system id; `None` = the first flight controller heard.
+        /// Autopilot system id; `None` = any flight controller: the first one heard, until
+        /// another one streams inputs while it sends none (see `reselect_if_silent`).
         system_id: Option<u8>,
-        /// Autopilot component id; `None` = the first flight controller heard (preferring
-        /// MAV_COMP_ID_AUTOPILOT1).
+        /// Autopilot component id; `None` = any, as for `system_id`.
         component_id: Option<u8>,
         /// Further accepted input sources (WHISKER_RAW from a bridge component).
         extra_sources: Vec<SourceId>,
@@ -195,7 +197,8 @@ pub struct AutopilotInfo {
 pub enum LinkEvent {
     /// An estimator input from an accepted source.
     Input(InputEvent),
-    /// The autopilot was identified (first HEARTBEAT).
+    /// The autopilot was identified (its first HEARTBEAT), or another flight controller
+    /// was re-selected as the autopilot.
     AutopilotDetected(AutopilotInfo),
     /// A source's clock restarted or jumped (autopilot reboot when `component_id` is the
     /// autopilot's); the time alignment was reset and streams are requested again.
@@ -381,6 +384,13 @@ struct LinkTask {
     framer: FrameDecoder,
     decoder: Decoder,
     autopilot: Option<AutopilotInfo>,
+    /// Flight controllers heard (at most [`MAX_CANDIDATES`], the first ones kept).
+    candidates: Vec<Candidate>,
+    /// When the autopilot was selected [µs since the epoch].
+    selected_at_us: i64,
+    /// Our system id was learned from the autopilot (not configured): it follows a
+    /// re-selection.
+    identity_learned: bool,
     requester: Option<StreamRequester>,
     param_reader: Option<ParamReader>,
     sequence: u8,
@@ -390,6 +400,22 @@ struct LinkTask {
     reject_log: crate::log_limit::RateLimit,
     /// Frames claiming our own ids logged at most every 5 s.
     own_id_log: crate::log_limit::RateLimit,
+}
+
+/// Flight controllers the autopilot link keeps as candidates for the autopilot.
+const MAX_CANDIDATES: usize = 8;
+
+/// A flight controller heard on the autopilot link, and when it last sent an input stream.
+#[derive(Debug, Clone, Copy)]
+struct Candidate {
+    info: AutopilotInfo,
+    last_input_us: Option<i64>,
+}
+
+impl Candidate {
+    fn is(&self, sys: u8, comp: u8) -> bool {
+        self.info.system_id == sys && self.info.component_id == comp
+    }
 }
 
 /// A HEARTBEAT of a flight controller (not a ground station or another companion).
@@ -430,6 +456,9 @@ impl LinkTask {
             framer: FrameDecoder::new(),
             decoder,
             autopilot: None,
+            candidates: Vec::new(),
+            selected_at_us: 0,
+            identity_learned: false,
             requester: None,
             param_reader: None,
             sequence: 0,
@@ -841,6 +870,7 @@ impl LinkTask {
              signed HEARTBEAT)"
         );
         self.cfg.identity.set(sys);
+        self.identity_learned = true;
         self.update_status(|s| s.system_id = Some(sys));
         true
     }
@@ -870,6 +900,83 @@ impl LinkTask {
         true
     }
 
+    /// Takes `info` as the autopilot: our system id follows it unless configured, and its
+    /// stream requests and parameter read start over.
+    async fn select(
+        &mut self,
+        info: AutopilotInfo,
+        rx_us: i64,
+        request_streams: bool,
+        rates: StreamRates,
+        t: &mut AnyTransport,
+    ) -> Result<(), ()> {
+        self.autopilot = Some(info);
+        self.selected_at_us = rx_us;
+        if self.cfg.identity.get().is_none() || self.identity_learned {
+            self.cfg.identity.set(info.system_id);
+            self.identity_learned = true;
+        }
+        self.param_reader = (self.cfg.read_params && !matches!(info.kind, Autopilot::Other(_)))
+            .then(|| ParamReader::new(info.kind, self.cfg.params));
+        self.requester = request_streams
+            .then(|| StreamRequester::new(stream_set(info.kind, &rates), self.cfg.requester));
+        let our = self.cfg.identity.get();
+        self.update_status(|s| {
+            s.autopilot = Some(info);
+            s.system_id = our;
+        });
+        self.emit(LinkEvent::AutopilotDetected(info));
+        // Say hello at once so the autopilot knows our address (udpin peers).
+        self.send(t, &outputs::heartbeat()).await
+    }
+
+    /// An input stream from the flight controller `(sys, comp)`: if it is not the selected
+    /// autopilot and that one has sent no input stream for
+    /// [`AUTOPILOT_RESELECT_AFTER_US`] (since it was selected, if it never did), it becomes
+    /// the autopilot: a rogue or stale HEARTBEAT heard first cannot capture the link's
+    /// identity, stream requests and parameter read (the frontend re-selects the source
+    /// of its inputs by the same rule).
+    async fn reselect_if_silent(
+        &mut self,
+        sys: u8,
+        comp: u8,
+        rx_us: i64,
+        request_streams: bool,
+        rates: StreamRates,
+        t: &mut AnyTransport,
+    ) -> Result<(), ()> {
+        let Some(c) = self.candidates.iter_mut().find(|c| c.is(sys, comp)) else {
+            return Ok(());
+        };
+        c.last_input_us = Some(rx_us);
+        let new = c.info;
+        let Some(cur) = self.autopilot else {
+            return Ok(());
+        };
+        if (cur.system_id, cur.component_id) == (sys, comp) {
+            return Ok(());
+        }
+        let cur_last = self
+            .candidates
+            .iter()
+            .find(|c| c.is(cur.system_id, cur.component_id))
+            .and_then(|c| c.last_input_us)
+            .unwrap_or(self.selected_at_us);
+        if rx_us.saturating_sub(cur_last) <= AUTOPILOT_RESELECT_AFTER_US as i64 {
+            return Ok(());
+        }
+        tracing::warn!(
+            old_system_id = cur.system_id,
+            old_component_id = cur.component_id,
+            system_id = sys,
+            component_id = comp,
+            kind = %new.kind,
+            "autopilot re-selected: the one heard first sends no input streams"
+        );
+        inc(&self.counters.autopilot_reselections);
+        self.select(new, rx_us, request_streams, rates, t).await
+    }
+
     async fn on_message(
         &mut self,
         sys: u8,
@@ -892,42 +999,33 @@ impl LinkTask {
                 return Ok(());
             }
         };
-        if self.autopilot.is_none() {
-            if let MavMessage::HEARTBEAT(hb) = msg {
-                let is_fc = is_flight_controller(hb);
-                let matches =
-                    cfg_sys.is_none_or(|s| s == sys) && cfg_comp.is_none_or(|c| c == comp);
-                if is_fc && matches {
-                    let kind = Autopilot::from_mav_autopilot(hb.autopilot as u8);
-                    let info = AutopilotInfo {
-                        system_id: sys,
-                        component_id: comp,
-                        kind,
-                    };
-                    tracing::info!(system_id = sys, component_id = comp, %kind, "autopilot detected");
-                    self.autopilot = Some(info);
-                    if self.cfg.identity.get().is_none() {
-                        self.cfg.identity.set(sys);
-                    }
-                    if self.cfg.read_params && !matches!(kind, Autopilot::Other(_)) {
-                        self.param_reader = Some(ParamReader::new(kind, self.cfg.params));
-                    }
-                    if request_streams {
-                        self.requester = Some(StreamRequester::new(
-                            stream_set(kind, &rates),
-                            self.cfg.requester,
-                        ));
-                    }
-                    let our = self.cfg.identity.get();
-                    self.update_status(|s| {
-                        s.autopilot = Some(info);
-                        s.system_id = our;
-                    });
-                    self.emit(LinkEvent::AutopilotDetected(info));
-                    // Say hello at once so the autopilot knows our address (udpin peers).
-                    self.send(t, &outputs::heartbeat()).await?;
+        if let MavMessage::HEARTBEAT(hb) = msg {
+            let matches = cfg_sys.is_none_or(|s| s == sys) && cfg_comp.is_none_or(|c| c == comp);
+            let known = self.candidates.iter().any(|c| c.is(sys, comp));
+            // A full table keeps the ones heard first (a flood of ids cannot push out the
+            // autopilot).
+            if is_flight_controller(hb)
+                && matches
+                && !known
+                && self.candidates.len() < MAX_CANDIDATES
+            {
+                let info = AutopilotInfo {
+                    system_id: sys,
+                    component_id: comp,
+                    kind: Autopilot::from_mav_autopilot(hb.autopilot as u8),
+                };
+                self.candidates.push(Candidate {
+                    info,
+                    last_input_us: None,
+                });
+                if self.autopilot.is_none() {
+                    tracing::info!(system_id = sys, component_id = comp, kind = %info.kind, "autopilot detected");
+                    self.select(info, rx_us, request_streams, rates, t).await?;
                 }
             }
+        } else if is_input_stream(msg) {
+            self.reselect_if_silent(sys, comp, rx_us, request_streams, rates, t)
+                .await?;
         }
         let ap = self.autopilot;
         let from_autopilot = ap.is_some_and(|a| a.system_id == sys && a.component_id == comp);
@@ -1338,6 +1436,79 @@ mod tests {
         assert_eq!(c.inputs, 3);
         assert_eq!(c.rx_ignored_source, 4); // GCS heartbeat, (43,1), (42,2), (43,158)
         assert_eq!(c.rx_frames, 8);
+        link.shutdown().await;
+    }
+
+    /// A rogue HEARTBEAT (system 42) heard first captures the link only until the real
+    /// autopilot has streamed inputs for 2 s while the rogue sent none: then the link's
+    /// system id, HEARTBEAT and stream requests follow the real one, and the rogue's
+    /// streams afterwards do not take it back.
+    #[tokio::test(start_paused = true)]
+    async fn rogue_heartbeat_first_then_the_streaming_autopilot_is_selected() {
+        let (mut link, mut ap) = udpin_link(|c| c.read_params = false).await;
+        ap.send(42, 1, &fc_heartbeat(d::MavAutopilot::MAV_AUTOPILOT_PX4))
+            .await;
+        let first = timeout(T, async {
+            loop {
+                if let LinkEvent::AutopilotDetected(i) = link.events.recv().await.unwrap() {
+                    return i;
+                }
+            }
+        })
+        .await
+        .unwrap();
+        assert_eq!((first.system_id, first.component_id), (42, 1));
+        assert_eq!(link.identity().get(), Some(42));
+        let t0 = Instant::now();
+        ap.send(
+            1,
+            1,
+            &fc_heartbeat(d::MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA),
+        )
+        .await;
+        // The real autopilot streams its IMU at 10 Hz; the rogue nothing.
+        let mut k = 0u32;
+        let second = timeout(T, async {
+            loop {
+                k += 1;
+                ap.send(1, 1, &scaled_imu(k * 100, -1000)).await;
+                tokio::time::sleep(Duration::from_millis(100)).await;
+                while let Ok(ev) = link.events.try_recv() {
+                    if let LinkEvent::AutopilotDetected(i) = ev {
+                        return i;
+                    }
+                }
+            }
+        })
+        .await
+        .unwrap();
+        let after = t0.elapsed();
+        assert_eq!((second.system_id, second.component_id), (1, 1));
+        assert_eq!(second.kind, Autopilot::ArduPilot);
+        assert!(
+            after > Duration::from_secs(2) && after < Duration::from_millis(2400),
+            "{after:?}"
+        );
+        assert_eq!(link.identity().get(), Some(1));
+        assert_eq!(link.status().autopilot, Some(second));
+        // Our HEARTBEAT and the stream requests now go out as system 1 to system 1.
+        let cmd = ap
+            .recv_map(|h, m| match m {
+                MavMessage::COMMAND_LONG(c) if h.system_id == 1 => Some(c.target_system),
+                _ => None,
+            })
+            .await;
+        assert_eq!(cmd, 1);
+        // Its inputs are the link's; the rogue streaming now does not take the link back.
+        for j in 0..30u32 {
+            ap.send(42, 1, &scaled_imu(j * 100, 0)).await;
+            ap.send(1, 1, &scaled_imu((k + j) * 100, -1000)).await;
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+        let c = link.counters();
+        assert_eq!(c.autopilot_reselections, 1);
+        assert_eq!(link.status().autopilot, Some(second));
+        assert!(c.inputs >= 30, "{c:?}");
         link.shutdown().await;
     }
 

@@ -29,14 +29,14 @@ use super::types::*;
 use crate::config::{Config, WhiskerSource};
 use crate::dialect::{self as d, MavMessage};
 use crate::estimator::Odometry;
-use crate::link::inputs::{DecodeOutcome, Decoder, DecoderConfig, InputEvent};
+use crate::link::inputs::{is_input_stream, DecodeOutcome, Decoder, DecoderConfig, InputEvent};
 
 /// A partial whisker cycle is emitted this long after its first reading arrived [µs].
 pub const WHISKER_GROUP_TIMEOUT_US: u64 = 10_000;
 
 /// The autopilot is re-selected when it has sent no input stream for this long while
 /// another flight controller does [µs].
-pub const RESELECT_AFTER_US: u64 = 2_000_000;
+pub const RESELECT_AFTER_US: u64 = crate::link::inputs::AUTOPILOT_RESELECT_AFTER_US;
 
 /// Flight controllers heard (HEARTBEAT) that could be the autopilot.
 const MAX_CANDIDATES: usize = 8;
@@ -46,21 +46,6 @@ const MAX_CANDIDATES: usize = 8;
 struct Candidate {
     id: (u8, u8),
     last_input_us: Option<u64>,
-}
-
-/// Messages that carry the estimator's inputs (what an autopilot streams).
-fn is_input_stream(msg: &MavMessage) -> bool {
-    matches!(
-        msg,
-        MavMessage::ATTITUDE_QUATERNION(_)
-            | MavMessage::LOCAL_POSITION_NED(_)
-            | MavMessage::ODOMETRY(_)
-            | MavMessage::HIGHRES_IMU(_)
-            | MavMessage::SCALED_IMU(_)
-            | MavMessage::RAW_IMU(_)
-            | MavMessage::SERVO_OUTPUT_RAW(_)
-            | MavMessage::ACTUATOR_OUTPUT_STATUS(_)
-    )
 }
 
 /// Counters of the frontend.
