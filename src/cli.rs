@@ -1,31 +1,69 @@
-//! The edge shared by the project's binaries (`whiskerd`, `hil`): `-h`/`--help` anywhere or
-//! a first argument `help` prints the usage on stdout and succeeds; an error is printed as
-//! its chain of causes (`{:#}`: one line, `outer: inner`), without the backtrace dump that
-//! returning an error from `main` gives under `RUST_BACKTRACE=1`, and exits with failure.
+//! The edge shared by the project's binaries (`whiskerd`, `hil`). The command line is parsed
+//! by `clap`: `--help`/`-h` (or `help COMMAND`) and `--version` print on stdout and succeed;
+//! a usage error prints the problem and the usage on stderr and exits with 2. An error of the
+//! command itself is printed as its chain of causes (`{:#}`: one line, `outer: inner`),
+//! without the backtrace dump that returning an error from `main` gives under
+//! `RUST_BACKTRACE=1`, and exits with 1.
 
 use std::fmt::Display;
 use std::process::ExitCode;
 
-/// Runs a command line: `args` are the arguments after the program name.
-pub fn main<E: Display>(
+/// Parses the command line into `P` (exiting on help, version or a usage error) and runs it.
+pub fn main<P: clap::Parser, E: Display>(
     name: &str,
-    usage: &str,
-    args: &[String],
-    run: impl FnOnce() -> Result<(), E>,
+    run: impl FnOnce(P) -> Result<(), E>,
 ) -> ExitCode {
-    if args.first().map(String::as_str) == Some("help")
-        || args.iter().any(|a| a == "-h" || a == "--help")
-    {
-        println!("{usage}");
-        return ExitCode::SUCCESS;
-    }
-    match run() {
+    exit(name, run(P::parse()))
+}
+
+/// The exit of a command that ran: success, or its error as one chain on stderr and 1.
+pub fn exit<E: Display>(name: &str, result: Result<(), E>) -> ExitCode {
+    match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("{name}: error: {e:#}");
             ExitCode::FAILURE
         }
     }
+}
+
+/// `completions SHELL`: the shell's completion script for a binary, on stdout.
+#[derive(Debug, Clone, clap::Args)]
+pub struct CompletionsArgs {
+    /// The shell to complete for.
+    #[arg(value_enum)]
+    pub shell: clap_complete::Shell,
+}
+
+impl CompletionsArgs {
+    /// Writes the completion script of `P`'s command line (binary `name`) to `out`.
+    pub fn write<P: clap::CommandFactory>(&self, name: &str, out: &mut dyn std::io::Write) {
+        clap_complete::generate(self.shell, &mut P::command(), name, out);
+    }
+}
+
+/// A finite number > 0 (durations, scales, rates), as a `clap` value parser.
+pub fn positive(s: &str) -> Result<f64, String> {
+    s.parse::<f64>()
+        .ok()
+        .filter(|x| x.is_finite() && *x > 0.0)
+        .ok_or_else(|| format!("`{s}` is not a positive number"))
+}
+
+/// A whole number >= 1 (counts, lengths), as a `clap` value parser.
+pub fn at_least_one(s: &str) -> Result<usize, String> {
+    s.parse::<usize>()
+        .ok()
+        .filter(|n| *n >= 1)
+        .ok_or_else(|| format!("`{s}` is not a whole number >= 1"))
+}
+
+/// A finite number >= 0, as a `clap` value parser.
+pub fn non_negative(s: &str) -> Result<f64, String> {
+    s.parse::<f64>()
+        .ok()
+        .filter(|x| x.is_finite() && *x >= 0.0)
+        .ok_or_else(|| format!("`{s}` is not a number >= 0"))
 }
 
 /// An error and its causes on one line (`outer: inner: …`), as the command line prints
@@ -39,4 +77,25 @@ pub fn chain(e: &dyn std::error::Error) -> String {
         cause = c.source();
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn number_parsers_refuse_what_they_must() {
+        assert_eq!(positive("2.5"), Ok(2.5));
+        for bad in ["0", "-1", "nan", "inf", "x", ""] {
+            assert!(positive(bad).is_err(), "{bad}");
+        }
+        assert_eq!(at_least_one("3"), Ok(3));
+        for bad in ["0", "-1", "1.5", "x", ""] {
+            assert!(at_least_one(bad).is_err(), "{bad}");
+        }
+        assert_eq!(non_negative("0"), Ok(0.0));
+        for bad in ["-0.1", "nan", "inf", "y"] {
+            assert!(non_negative(bad).is_err(), "{bad}");
+        }
+    }
 }

@@ -1,117 +1,279 @@
 //! The `whiskerd` command line.
 
+use std::path::PathBuf;
+
 use anyhow::Context;
+use clap::{Args, Parser, Subcommand};
+use whiskerd::cli::{at_least_one, positive, CompletionsArgs};
 
-/// Every subcommand with its options (`whiskerd --help`, and the error for a bad command).
-const USAGE: &str = "usage: whiskerd run --config FILE | replay FILE.tlog... [--config FILE] [--out FILE] [--csv FILE] [--window S] [--compare-lstm MODEL]\n       \
-             | train FILE.tlog... --out MODEL.safetensors [--val FILE.tlog...] [--config FILE] [--epochs N] [--lr X] [--seq N] [--batch N] [--seed S]\n       \
-             | ablate FILE.tlog... [--config FILE] [--no-ground-zero]\n       \
-             | sysid drag|whiskers|thrust FILE.tlog... [--config FILE] [--write-config OUT] [--thrust-scale S]\n       \
-             | export FILE.tlog --csv DIR | check-config FILE | sensors --config FILE | calibrate --config FILE [--out FILE]\n       \
-             | configure --from-autopilot URL --out FILE [--base FILE] [--mass KG] [--timeout S]\n       \
-             | --version";
+/// The configuration the offline commands use without `--config`.
+const DEFAULT_CONFIG: &str = "config/hexarotor.toml";
 
-/// `whiskerd --help` prints [`USAGE`]; errors print their cause chain ([`whiskerd::cli`]).
-fn main() -> std::process::ExitCode {
-    let args: Vec<String> = std::env::args().collect();
-    whiskerd::cli::main("whiskerd", USAGE, args.get(1..).unwrap_or(&[]), || {
-        run(&args)
-    })
+/// Wind, drag and interaction-force estimation for multirotors with whisker airflow sensors.
+///
+/// `whiskerd run` is the daemon on the companion computer: it reads the autopilot's
+/// MAVLink streams and the whiskers, runs the estimator and publishes the estimates.
+/// The other commands bring the sensors up, set up and identify a vehicle, and replay,
+/// export or learn from recorded flights.
+#[derive(Debug, Parser)]
+#[command(
+    name = "whiskerd",
+    version,
+    propagate_version = true,
+    max_term_width = 100
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
 }
 
-/// The command named by `args[1]`.
-fn run(args: &[String]) -> anyhow::Result<()> {
-    match args.get(1).map(String::as_str) {
-        Some("--version" | "-V") => {
-            println!("whiskerd {}", env!("CARGO_PKG_VERSION"));
-            Ok(())
-        }
-        Some("check-config") => {
-            let path = args.get(2).context("usage: whiskerd check-config FILE")?;
-            let cfg = whiskerd::config::Config::load(path)?;
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the daemon until SIGINT or SIGTERM: read the autopilot and the whiskers,
+    /// estimate, publish and record.
+    Run(ConfigArgs),
+    /// Replay recorded flights through the estimator: the estimates as .tlog and CSV, the
+    /// error against the recorded truth.
+    Replay(ReplayArgs),
+    /// Train the LSTM airflow model on recorded flights (saved as safetensors).
+    Train(TrainArgs),
+    /// Replay recorded flights once per estimator variant (the paper's model, each
+    /// extension alone, all of them) and tabulate the errors per flight phase.
+    Ablate(AblateArgs),
+    /// Identify drag, whisker or thrust coefficients from recorded flights.
+    Sysid(SysidArgs),
+    /// Export a recording as one CSV file per MAVLink message type.
+    Export(ExportArgs),
+    /// Check a configuration file and print what it describes.
+    CheckConfig(CheckConfigArgs),
+    /// Read the whiskers on the I2C bus and show their readings live, until Ctrl-C.
+    Sensors(ConfigArgs),
+    /// Calibrate the whiskers' zero offsets (vehicle still, rods at rest) and write them.
+    Calibrate(CalibrateArgs),
+    /// Write a starting vehicle configuration from the autopilot's parameters.
+    Configure(ConfigureArgs),
+    /// Print a shell completion script (e.g. `whiskerd completions bash`).
+    Completions(CompletionsArgs),
+}
+
+/// A command that needs the vehicle's configuration.
+#[derive(Debug, Args)]
+struct ConfigArgs {
+    /// Vehicle and daemon configuration (TOML).
+    #[arg(long, value_name = "FILE")]
+    config: PathBuf,
+}
+
+/// The configuration of an offline command (with a default).
+#[derive(Debug, Args)]
+struct OptionalConfig {
+    /// Vehicle and daemon configuration (TOML) of the recorded vehicle.
+    #[arg(long, value_name = "FILE", default_value = DEFAULT_CONFIG)]
+    config: PathBuf,
+}
+
+#[derive(Debug, Args)]
+struct ReplayArgs {
+    /// Recordings to replay, in order, as one flight per file.
+    #[arg(value_name = "FILE.tlog", required = true)]
+    files: Vec<PathBuf>,
+    #[command(flatten)]
+    config: OptionalConfig,
+    /// Estimates as a .tlog [default: the first input with `.replay.tlog`].
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
+    /// Estimates as CSV [default: the estimates' .tlog path with `.csv`].
+    #[arg(long, value_name = "FILE")]
+    csv: Option<PathBuf>,
+    /// Also the RMSE per window of this length [s] [default: the whole run only].
+    #[arg(long, value_name = "S", value_parser = positive, allow_negative_numbers = true)]
+    window: Option<f64>,
+    /// Instead, compare the model-based filter, the filter fed by this LSTM model and the
+    /// network alone (the paper's Table I).
+    #[arg(long, value_name = "MODEL")]
+    compare_lstm: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+struct TrainArgs {
+    /// Training flights.
+    #[arg(value_name = "FILE.tlog", required = true)]
+    files: Vec<PathBuf>,
+    /// Where to save the trained model (safetensors).
+    #[arg(long, value_name = "MODEL.safetensors")]
+    out: PathBuf,
+    /// Validation flights (the RMSE per epoch is reported on them).
+    #[arg(long, value_name = "FILE.tlog", num_args = 1..)]
+    val: Vec<PathBuf>,
+    #[command(flatten)]
+    config: OptionalConfig,
+    /// Training epochs.
+    #[arg(long, value_name = "N", value_parser = at_least_one, allow_negative_numbers = true, default_value_t = whiskerd::train::TrainOptions::default().epochs)]
+    epochs: usize,
+    /// Adam learning rate.
+    #[arg(long, value_name = "X", value_parser = positive, allow_negative_numbers = true, default_value_t = whiskerd::train::TrainOptions::default().lr)]
+    lr: f64,
+    /// Window length [samples at 50 Hz].
+    #[arg(long, value_name = "N", value_parser = at_least_one, allow_negative_numbers = true, default_value_t = whiskerd::train::TrainOptions::default().seq_len)]
+    seq: usize,
+    /// Minibatch size [windows].
+    #[arg(long, value_name = "N", value_parser = at_least_one, allow_negative_numbers = true, default_value_t = whiskerd::train::TrainOptions::default().batch_size)]
+    batch: usize,
+    /// Seed of the initialisation and the shuffling.
+    #[arg(long, value_name = "N", default_value_t = whiskerd::train::TrainOptions::default().seed)]
+    seed: u64,
+}
+
+#[derive(Debug, Args)]
+struct AblateArgs {
+    /// Recordings, one table each.
+    #[arg(value_name = "FILE.tlog", required = true)]
+    files: Vec<PathBuf>,
+    #[command(flatten)]
+    config: OptionalConfig,
+    /// Do not zero the whisker offsets on the ground before take-off: use the
+    /// configuration's calibration file only.
+    #[arg(long)]
+    no_ground_zero: bool,
+}
+
+#[derive(Debug, Args)]
+struct SysidArgs {
+    /// What to identify.
+    #[arg(value_enum)]
+    kind: whiskerd::sysid::command::SysidKind,
+    /// Recordings, one flight per file.
+    #[arg(value_name = "FILE.tlog", required = true)]
+    files: Vec<PathBuf>,
+    #[command(flatten)]
+    config: OptionalConfig,
+    /// Write a copy of the configuration with the identified values here.
+    #[arg(long, value_name = "FILE")]
+    write_config: Option<PathBuf>,
+    /// Thrust scale (dimensionless) for the whisker fit's wash term [default: identified
+    /// from the same flights' hover segments].
+    #[arg(long, value_name = "S", value_parser = positive, allow_negative_numbers = true)]
+    thrust_scale: Option<f64>,
+}
+
+#[derive(Debug, Args)]
+struct ExportArgs {
+    /// The recording.
+    #[arg(value_name = "FILE.tlog")]
+    input: PathBuf,
+    /// Directory for the CSV files (created if missing).
+    #[arg(long, value_name = "DIR")]
+    csv: PathBuf,
+}
+
+#[derive(Debug, Args)]
+struct CheckConfigArgs {
+    /// The configuration file (TOML).
+    #[arg(value_name = "FILE", required_unless_present = "config")]
+    file: Option<PathBuf>,
+    /// The configuration file, as the other commands name it.
+    #[arg(long, value_name = "FILE", conflicts_with = "file")]
+    config: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+struct CalibrateArgs {
+    #[command(flatten)]
+    config: ConfigArgs,
+    /// Where to write the offsets [default: the configuration's `sensors.calibration_file`].
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+struct ConfigureArgs {
+    /// The autopilot's MAVLink endpoint, e.g. `udpin:0.0.0.0:14540`, `tcpout:HOST:5760`,
+    /// `serial:/dev/ttyAMA0:921600`.
+    #[arg(long, value_name = "URL")]
+    from_autopilot: String,
+    /// Where to write the configuration.
+    #[arg(long, value_name = "FILE")]
+    out: PathBuf,
+    /// Configuration for what the autopilot does not know (mass, inertia, drag, whiskers,
+    /// filter tuning) [default: the shipped config/hexarotor.toml].
+    #[arg(long, value_name = "FILE")]
+    base: Option<PathBuf>,
+    /// The vehicle's mass [kg] [default: the base configuration's].
+    #[arg(long, value_name = "KG", value_parser = positive, allow_negative_numbers = true)]
+    mass: Option<f64>,
+    /// How long to wait for the autopilot's parameters [s].
+    #[arg(
+        long,
+        value_name = "S",
+        value_parser = positive,
+        allow_negative_numbers = true,
+        default_value_t = 30.0
+    )]
+    timeout: f64,
+}
+
+/// Errors print their cause chain, usage errors exit with 2 ([`whiskerd::cli`]).
+fn main() -> std::process::ExitCode {
+    whiskerd::cli::main("whiskerd", |cli: Cli| run(cli.command))
+}
+
+/// Runs one command.
+fn run(command: Command) -> anyhow::Result<()> {
+    match command {
+        Command::Run(a) => run_cmd(a.config),
+        Command::Replay(a) => replay_cmd(a),
+        Command::Train(a) => train_cmd(a),
+        Command::Ablate(a) => ablate_cmd(a),
+        Command::Sysid(a) => sysid_cmd(a),
+        Command::Export(a) => export_cmd(&a.input, &a.csv),
+        Command::CheckConfig(a) => {
+            let Some(path) = a.file.or(a.config) else {
+                anyhow::bail!("check-config: no configuration file given");
+            };
+            let cfg = whiskerd::config::Config::load(&path)?;
             // The signing key, as `run` reads it (run this as the daemon's user).
             whiskerd::daemon::run::signing_key(&cfg)?;
             println!(
-                "{path}: ok ({} rotors, {} whiskers, mass {} kg)",
+                "{}: ok ({} rotors, {} whiskers, mass {} kg)",
+                path.display(),
                 cfg.rotors.len(),
                 cfg.whiskers.len(),
                 cfg.vehicle.mass
             );
             Ok(())
         }
-        Some("sensors") => Ok(whiskerd::sensor::cli::sensors(&flag(args, "--config")?)?),
-        Some("calibrate") => {
-            let out = args
-                .iter()
-                .position(|a| a == "--out")
-                .and_then(|i| args.get(i + 1))
-                .map(std::path::PathBuf::from);
-            whiskerd::sensor::cli::calibrate(&flag(args, "--config")?, out)?;
+        Command::Sensors(a) => Ok(whiskerd::sensor::cli::sensors(&a.config)?),
+        Command::Calibrate(a) => {
+            whiskerd::sensor::cli::calibrate(&a.config.config, a.out)?;
             Ok(())
         }
-        Some("export") => export_cmd(&args[2..]),
-        Some("run") => run_cmd(&args[2..]),
-        Some("replay") => replay_cmd(&args[2..]),
-        Some("train") => train_cmd(&args[2..]),
-        Some("ablate") => ablate_cmd(&args[2..]),
-        Some("sysid") => sysid_cmd(&args[2..]),
-        Some("configure") => configure_cmd(&args[2..]),
-        _ => anyhow::bail!("{USAGE}"),
+        Command::Configure(a) => configure_cmd(a),
+        Command::Completions(a) => {
+            a.write::<Cli>("whiskerd", &mut std::io::stdout());
+            Ok(())
+        }
     }
 }
 
-/// The value after `name` (e.g. `--config FILE`).
-fn flag(args: &[String], name: &str) -> anyhow::Result<std::path::PathBuf> {
-    args.iter()
-        .position(|a| a == name)
-        .and_then(|i| args.get(i + 1))
-        .map(std::path::PathBuf::from)
-        .with_context(|| format!("missing {name} FILE"))
-}
-
-/// `whiskerd export FILE.tlog --csv DIR`: one CSV per message type.
-fn export_cmd(args: &[String]) -> anyhow::Result<()> {
-    const USAGE: &str = "usage: whiskerd export FILE.tlog --csv DIR";
-    let (input, dir) = match args {
-        [input, flag, dir] if flag == "--csv" => (input, dir),
-        [flag, dir, input] if flag == "--csv" => (input, dir),
-        _ => anyhow::bail!(USAGE),
-    };
-    let s = whiskerd::record::export::run(std::path::Path::new(input), std::path::Path::new(dir))
-        .with_context(|| format!("exporting {input}"))?;
+/// `whiskerd export`: one CSV per message type.
+fn export_cmd(input: &std::path::Path, dir: &std::path::Path) -> anyhow::Result<()> {
+    let s = whiskerd::record::export::run(input, dir)
+        .with_context(|| format!("exporting {}", input.display()))?;
     for (name, rows) in &s.rows {
-        println!("{dir}/{name}.csv: {rows} rows");
+        println!("{}/{name}.csv: {rows} rows", dir.display());
     }
     let r = &s.read_stats;
     println!(
-        "{input}: {} records; skipped: {} bad CRC, {} unknown id, {} undecodable, {} garbage bytes, {} truncated tail bytes; {} not exportable",
-        r.records, r.bad_crc, r.unknown_id, r.undecodable, r.garbage_bytes, r.truncated_tail_bytes, s.skipped
+        "{}: {} records; skipped: {} bad CRC, {} unknown id, {} undecodable, {} garbage bytes, {} truncated tail bytes; {} not exportable",
+        input.display(), r.records, r.bad_crc, r.unknown_id, r.undecodable, r.garbage_bytes, r.truncated_tail_bytes, s.skipped
     );
     Ok(())
 }
 
-/// `whiskerd configure --from-autopilot URL --out FILE [--base FILE] [--mass KG]
-/// [--timeout S]`: a starting vehicle configuration from the autopilot's parameters.
-fn configure_cmd(args: &[String]) -> anyhow::Result<()> {
-    const USAGE: &str = "usage: whiskerd configure --from-autopilot URL --out FILE [--base FILE] [--mass KG] [--timeout S]";
-    let value = |name: &str| {
-        args.iter()
-            .position(|a| a == name)
-            .map(|i| {
-                args.get(i + 1)
-                    .with_context(|| format!("{name} needs a value\n{USAGE}"))
-            })
-            .transpose()
-    };
-    for a in args.iter().filter(|a| a.starts_with("--")) {
-        if !["--from-autopilot", "--out", "--base", "--mass", "--timeout"].contains(&a.as_str()) {
-            anyhow::bail!("unknown option {a}\n{USAGE}");
-        }
-    }
-    let url = value("--from-autopilot")?.context(USAGE)?;
-    let out = value("--out")?.context(USAGE)?;
-    let (base, base_name) = match value("--base")? {
-        Some(p) => (whiskerd::config::Config::load(p)?, p.clone()),
+/// `whiskerd configure`: a starting vehicle configuration from the autopilot's parameters.
+fn configure_cmd(a: ConfigureArgs) -> anyhow::Result<()> {
+    let (base, base_name) = match &a.base {
+        Some(p) => (whiskerd::config::Config::load(p)?, p.display().to_string()),
         None => (
             whiskerd::config::Config::from_toml_str(
                 include_str!("../config/hexarotor.toml"),
@@ -120,25 +282,11 @@ fn configure_cmd(args: &[String]) -> anyhow::Result<()> {
             "the shipped config/hexarotor.toml".to_string(),
         ),
     };
-    let mass = value("--mass")?
-        .map(|m| {
-            m.parse::<f64>()
-                .with_context(|| format!("--mass {m}: not a number"))
-        })
-        .transpose()?;
-    if let Some(m) = mass {
-        anyhow::ensure!(m.is_finite() && m > 0.0, "--mass must be > 0 kg");
-    }
-    let timeout = value("--timeout")?
-        .map(|s| {
-            s.parse::<f64>()
-                .with_context(|| format!("--timeout {s}: not a number"))
-        })
-        .transpose()?
-        .unwrap_or(30.0);
-    anyhow::ensure!(
-        timeout.is_finite() && timeout > 0.0,
-        "--timeout must be > 0 s"
+    let (url, out, mass, timeout) = (
+        &a.from_autopilot,
+        a.out.display().to_string(),
+        a.mass,
+        a.timeout,
     );
     init_logging();
     let rt = tokio::runtime::Builder::new_current_thread()
@@ -154,7 +302,7 @@ fn configure_cmd(args: &[String]) -> anyhow::Result<()> {
     let af = whiskerd::airframe::Airframe::from_params(&params)
         .context("the autopilot's parameters do not describe a multirotor")?;
     let text = whiskerd::airframe::starting_config(&af, &base, &base_name, url, mass)?;
-    std::fs::write(out, &text).with_context(|| format!("writing {out}"))?;
+    std::fs::write(&a.out, &text).with_context(|| format!("writing {out}"))?;
     println!(
         "{out}: {} ({} rotors, PWM {}-{} us, thrust_model_factor {}); {} parameters read, {} missing",
         af.frame,
@@ -182,10 +330,9 @@ fn init_logging() {
 }
 
 /// `whiskerd run --config FILE`: the live daemon until SIGINT or SIGTERM.
-fn run_cmd(args: &[String]) -> anyhow::Result<()> {
+fn run_cmd(path: PathBuf) -> anyhow::Result<()> {
     use whiskerd::config::WhiskerSource;
     init_logging();
-    let path = flag(args, "--config")?;
     let cfg = whiskerd::config::Config::load(&path)?;
     let mut ctx = whiskerd::daemon::RunContext::new(Some(path.clone()));
     ctx.notifier = whiskerd::daemon::notify::Notifier::from_env().unwrap_or_else(|e| {
@@ -227,96 +374,46 @@ async fn shutdown_signal() {
     }
 }
 
-/// `whiskerd replay FILE.tlog... [--config FILE] [--out FILE] [--csv FILE] [--window S]`.
-fn replay_cmd(args: &[String]) -> anyhow::Result<()> {
+/// `whiskerd replay`: the estimates of recorded flights, or the Table I comparison.
+fn replay_cmd(a: ReplayArgs) -> anyhow::Result<()> {
     init_logging();
-    let mut files = Vec::new();
-    let mut config = std::path::PathBuf::from(DEFAULT_CONFIG);
-    let mut opts = whiskerd::replay::ReplayOptions::default();
-    let mut compare = None;
-    let mut it = args.iter();
-    while let Some(a) = it.next() {
-        let mut value = || {
-            it.next()
-                .map(std::path::PathBuf::from)
-                .with_context(|| format!("{a} needs a value"))
-        };
-        match a.as_str() {
-            "--config" => config = value()?,
-            "--out" => opts.out = Some(value()?),
-            "--csv" => opts.csv = Some(value()?),
-            "--compare-lstm" => compare = Some(value()?),
-            "--window" => {
-                let v = value()?;
-                let s: f64 = v
-                    .to_string_lossy()
-                    .parse()
-                    .ok()
-                    .filter(|s: &f64| s.is_finite() && *s > 0.0)
-                    .with_context(|| {
-                        format!("--window {}: not a positive number of seconds", v.display())
-                    })?;
-                opts.window_s = Some(s);
-            }
-            f if f.starts_with("--") => anyhow::bail!("replay: unknown option {f}"),
-            f => files.push(std::path::PathBuf::from(f)),
-        }
-    }
-    anyhow::ensure!(!files.is_empty(), "usage: whiskerd replay FILE.tlog... [--config FILE] [--out FILE] [--csv FILE] [--window S]");
+    let config = a.config.config;
     let cfg = whiskerd::config::Config::load(&config)?;
     let offsets = whiskerd::sensor::cli::load_offsets(&cfg, &config)?;
-    if let Some(model) = compare {
+    if let Some(model) = a.compare_lstm {
         // Table I: the model-based filter, the LSTM-fed filter and the network alone.
-        let records = whiskerd::replay::read_files(&files)?;
+        let records = whiskerd::replay::read_files(&a.files)?;
         let t = whiskerd::replay::table1(&cfg, &offsets, &records, &model)?;
-        let name: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
+        let name: Vec<String> = a.files.iter().map(|f| f.display().to_string()).collect();
         print!("{}", whiskerd::replay::format_table1(&t, &name.join(" ")));
         return Ok(());
     }
+    let opts = whiskerd::replay::ReplayOptions {
+        out: a.out,
+        csv: a.csv,
+        window_s: a.window,
+    };
     print!(
         "{}",
-        whiskerd::replay::command(&cfg, &offsets, &files, &opts)?
+        whiskerd::replay::command(&cfg, &offsets, &a.files, &opts)?
     );
     Ok(())
 }
 
-/// `whiskerd train FILE.tlog... --out MODEL [--val FILE.tlog...] [--config FILE] [--epochs N]
-/// [--lr X] [--seq N] [--batch N] [--seed S]`: files after `--val` are validation flights.
-fn train_cmd(args: &[String]) -> anyhow::Result<()> {
-    const USAGE: &str = "usage: whiskerd train FILE.tlog... --out MODEL.safetensors [--val FILE.tlog...] [--config FILE] [--epochs N] [--lr X] [--seq N] [--batch N] [--seed S]";
+/// `whiskerd train`: trains, saves the model, prints the summary.
+fn train_cmd(a: TrainArgs) -> anyhow::Result<()> {
     init_logging();
     let mut c = whiskerd::train::TrainCommand::default();
-    let mut config = std::path::PathBuf::from(DEFAULT_CONFIG);
-    let mut out = None;
-    let mut to_val = false;
-    let mut it = args.iter();
-    while let Some(a) = it.next() {
-        let mut value = || {
-            it.next()
-                .with_context(|| format!("{a} needs a value\n{USAGE}"))
-        };
-        fn num<T: std::str::FromStr>(flag: &str, v: &str) -> anyhow::Result<T> {
-            v.parse()
-                .ok()
-                .with_context(|| format!("{flag} {v}: not a valid number"))
-        }
-        match a.as_str() {
-            "--out" => out = Some(std::path::PathBuf::from(value()?)),
-            "--config" => config = value()?.into(),
-            "--epochs" => c.opts.epochs = num(a, value()?)?,
-            "--lr" => c.opts.lr = num(a, value()?)?,
-            "--seq" => c.opts.seq_len = num(a, value()?)?,
-            "--batch" => c.opts.batch_size = num(a, value()?)?,
-            "--seed" => c.opts.seed = num(a, value()?)?,
-            "--val" => to_val = true,
-            f if f.starts_with("--") => anyhow::bail!("train: unknown option {f}\n{USAGE}"),
-            f if to_val => c.val.push(f.into()),
-            f => c.files.push(f.into()),
-        }
-    }
-    c.out = out.context(USAGE)?;
+    c.opts.epochs = a.epochs;
+    c.opts.lr = a.lr;
+    c.opts.seq_len = a.seq;
+    c.opts.batch_size = a.batch;
+    c.opts.seed = a.seed;
+    c.files = a.files;
+    c.val = a.val;
+    c.out = a.out;
     c.progress_line = std::io::IsTerminal::is_terminal(&std::io::stderr());
-    anyhow::ensure!(!c.files.is_empty(), USAGE);
+    let config = a.config.config;
     let cfg = whiskerd::config::Config::load(&config)?;
     let offsets = whiskerd::sensor::cli::load_offsets(&cfg, &config)?;
     let summary = whiskerd::train::command(&cfg, &offsets, &c, &mut std::io::stderr())?;
@@ -324,83 +421,216 @@ fn train_cmd(args: &[String]) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// `whiskerd ablate FILE.tlog... [--config FILE] [--no-ground-zero]`: the issue-7
-/// ablation table (whisker offsets zeroed on the ground before take-off by the pipeline
-/// unless `--no-ground-zero`: then only the configuration's calibration file).
-fn ablate_cmd(args: &[String]) -> anyhow::Result<()> {
+/// `whiskerd ablate`: the ablation table of each recording (whisker offsets zeroed on the
+/// ground before take-off by the pipeline unless `--no-ground-zero`: then only the
+/// configuration's calibration file).
+fn ablate_cmd(a: AblateArgs) -> anyhow::Result<()> {
     // The replays' contact and reset messages are per variant: warnings only by default.
     if std::env::var_os("RUST_LOG").is_none() {
         std::env::set_var("RUST_LOG", "warn");
     }
     init_logging();
-    let mut files = Vec::new();
-    let mut config = std::path::PathBuf::from(DEFAULT_CONFIG);
+    let config = a.config.config;
     let opts = whiskerd::replay::ablation::AblationOptions::default();
-    let mut ground_zero = true;
-    let mut it = args.iter();
-    while let Some(a) = it.next() {
-        match a.as_str() {
-            "--config" => config = it.next().context("--config needs a value")?.into(),
-            "--no-ground-zero" => ground_zero = false,
-            f if f.starts_with("--") => anyhow::bail!("ablate: unknown option {f}"),
-            f => files.push(std::path::PathBuf::from(f)),
-        }
-    }
-    anyhow::ensure!(
-        !files.is_empty(),
-        "usage: whiskerd ablate FILE.tlog... [--config FILE] [--no-ground-zero]"
-    );
     let mut cfg = whiskerd::config::Config::load(&config)?;
-    if !ground_zero {
+    if a.no_ground_zero {
         cfg.daemon.ground_zero_s = 0.0;
     }
     let offsets = whiskerd::sensor::cli::load_offsets(&cfg, &config)?;
     print!(
         "{}",
-        whiskerd::replay::ablation::command(&cfg, &offsets, &files, &opts)?
+        whiskerd::replay::ablation::command(&cfg, &offsets, &a.files, &opts)?
     );
     Ok(())
 }
 
-/// `whiskerd sysid drag|whiskers|thrust FILE.tlog... [--config FILE] [--write-config OUT]
-/// [--thrust-scale S]`: identification on recordings, one flight per file.
-fn sysid_cmd(args: &[String]) -> anyhow::Result<()> {
-    const USAGE: &str = "usage: whiskerd sysid drag|whiskers|thrust FILE.tlog... [--config FILE] [--write-config OUT] [--thrust-scale S]";
+/// `whiskerd sysid`: identification on recordings, one flight per file.
+fn sysid_cmd(a: SysidArgs) -> anyhow::Result<()> {
     init_logging();
-    let kind: whiskerd::sysid::command::SysidKind = args
-        .first()
-        .context(USAGE)?
-        .parse()
-        .map_err(|e: String| anyhow::anyhow!("{e}\n{USAGE}"))?;
-    let mut files = Vec::new();
-    let mut config = std::path::PathBuf::from(DEFAULT_CONFIG);
-    let mut opts = whiskerd::sysid::command::SysidOptions::default();
-    let mut it = args[1..].iter();
-    while let Some(a) = it.next() {
-        let mut value = || it.next().with_context(|| format!("{a} needs a value"));
-        match a.as_str() {
-            "--config" => config = value()?.into(),
-            "--write-config" => opts.write_config = Some(value()?.into()),
-            "--thrust-scale" => {
-                let v = value()?;
-                let s: f64 = v
-                    .parse()
-                    .ok()
-                    .filter(|s: &f64| s.is_finite() && *s > 0.0)
-                    .with_context(|| format!("--thrust-scale {v}: not a positive number"))?;
-                opts.thrust_scale = Some(s);
-            }
-            f if f.starts_with("--") => anyhow::bail!("sysid: unknown option {f}\n{USAGE}"),
-            f => files.push(std::path::PathBuf::from(f)),
-        }
-    }
-    anyhow::ensure!(!files.is_empty(), USAGE);
+    let opts = whiskerd::sysid::command::SysidOptions {
+        write_config: a.write_config,
+        thrust_scale: a.thrust_scale,
+    };
+    let config = a.config.config;
     let cfg = whiskerd::config::Config::load(&config)?;
     let offsets = whiskerd::sensor::cli::load_offsets(&cfg, &config)?;
-    let (_, text) = whiskerd::sysid::command::run(kind, &cfg, &config, &offsets, &files, &opts)?;
+    let (_, text) =
+        whiskerd::sysid::command::run(a.kind, &cfg, &config, &offsets, &a.files, &opts)?;
     print!("{text}");
     Ok(())
 }
 
-/// The configuration `replay` uses without `--config`.
-const DEFAULT_CONFIG: &str = "config/hexarotor.toml";
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::CommandFactory;
+
+    fn parse(args: &[&str]) -> Command {
+        Cli::try_parse_from(std::iter::once("whiskerd").chain(args.iter().copied()))
+            .unwrap_or_else(|e| panic!("{args:?}: {e}"))
+            .command
+    }
+
+    fn paths(v: &[PathBuf]) -> Vec<&str> {
+        v.iter().map(|p| p.to_str().unwrap()).collect()
+    }
+
+    #[test]
+    fn the_command_line_is_consistent() {
+        Cli::command().debug_assert();
+    }
+
+    /// The invocations the README, the service file and the scripts use.
+    #[test]
+    fn documented_invocations_parse() {
+        let Command::Run(a) = parse(&["run", "--config", "/etc/whiskerd/whiskerd.toml"]) else {
+            panic!("run")
+        };
+        assert_eq!(a.config, PathBuf::from("/etc/whiskerd/whiskerd.toml"));
+
+        let Command::Replay(a) = parse(&[
+            "replay", "F.tlog", "G.tlog", "--config", "c.toml", "--out", "E.tlog", "--csv",
+            "E.csv", "--window", "2.5",
+        ]) else {
+            panic!("replay")
+        };
+        assert_eq!(paths(&a.files), ["F.tlog", "G.tlog"]);
+        assert_eq!(a.config.config, PathBuf::from("c.toml"));
+        assert_eq!(a.out, Some("E.tlog".into()));
+        assert_eq!(a.csv, Some("E.csv".into()));
+        assert_eq!(a.window, Some(2.5));
+        assert_eq!(a.compare_lstm, None);
+
+        let Command::Replay(a) = parse(&["replay", "T.tlog", "--compare-lstm", "m.safetensors"])
+        else {
+            panic!("replay")
+        };
+        assert_eq!(a.config.config, PathBuf::from(DEFAULT_CONFIG));
+        assert_eq!(a.compare_lstm, Some("m.safetensors".into()));
+
+        let Command::Train(a) = parse(&[
+            "train", "C.tlog", "J.tlog", "--val", "V1.tlog", "V2.tlog", "--out", "m.st",
+            "--epochs", "3", "--lr", "1e-3", "--seq", "7", "--batch", "16", "--seed", "9",
+        ]) else {
+            panic!("train")
+        };
+        assert_eq!(paths(&a.files), ["C.tlog", "J.tlog"]);
+        assert_eq!(paths(&a.val), ["V1.tlog", "V2.tlog"]);
+        assert_eq!(a.out, PathBuf::from("m.st"));
+        assert_eq!(
+            (a.epochs, a.lr, a.seq, a.batch, a.seed),
+            (3, 1e-3, 7, 16, 9)
+        );
+
+        let Command::Train(a) = parse(&["train", "C.tlog", "--out", "m.st"]) else {
+            panic!("train")
+        };
+        let d = whiskerd::train::TrainOptions::default();
+        assert!(a.val.is_empty());
+        assert_eq!(
+            (a.epochs, a.lr, a.seq, a.batch, a.seed),
+            (d.epochs, d.lr, d.seq_len, d.batch_size, d.seed)
+        );
+
+        let Command::Sysid(a) = parse(&[
+            "sysid",
+            "whiskers",
+            "F.tlog",
+            "--config",
+            "c.toml",
+            "--write-config",
+            "N.toml",
+            "--thrust-scale",
+            "0.9",
+        ]) else {
+            panic!("sysid")
+        };
+        assert_eq!(a.kind, whiskerd::sysid::command::SysidKind::Whiskers);
+        assert_eq!(paths(&a.files), ["F.tlog"]);
+        assert_eq!(a.write_config, Some("N.toml".into()));
+        assert_eq!(a.thrust_scale, Some(0.9));
+
+        for args in [
+            &["export", "F.tlog", "--csv", "out/"][..],
+            &["export", "--csv", "out/", "F.tlog"],
+        ] {
+            let Command::Export(a) = parse(args) else {
+                panic!("export")
+            };
+            assert_eq!((a.input, a.csv), ("F.tlog".into(), "out/".into()));
+        }
+
+        let Command::Ablate(a) = parse(&["ablate", "A.tlog", "B.tlog", "--no-ground-zero"]) else {
+            panic!("ablate")
+        };
+        assert_eq!(paths(&a.files), ["A.tlog", "B.tlog"]);
+        assert!(a.no_ground_zero);
+
+        let Command::CheckConfig(a) = parse(&["check-config", "c.toml"]) else {
+            panic!("check-config")
+        };
+        assert_eq!((a.file, a.config), (Some("c.toml".into()), None));
+
+        let Command::Calibrate(a) = parse(&["calibrate", "--config", "c.toml", "--out", "o.toml"])
+        else {
+            panic!("calibrate")
+        };
+        assert_eq!(a.config.config, PathBuf::from("c.toml"));
+        assert_eq!(a.out, Some("o.toml".into()));
+
+        let Command::Configure(a) = parse(&[
+            "configure",
+            "--from-autopilot",
+            "tcpout:127.0.0.1:5760",
+            "--out",
+            "v.toml",
+            "--base",
+            "b.toml",
+            "--mass",
+            "1.45",
+        ]) else {
+            panic!("configure")
+        };
+        assert_eq!(a.from_autopilot, "tcpout:127.0.0.1:5760");
+        assert_eq!(a.out, PathBuf::from("v.toml"));
+        assert_eq!(a.base, Some("b.toml".into()));
+        assert_eq!((a.mass, a.timeout), (Some(1.45), 30.0));
+    }
+
+    #[test]
+    fn bad_values_are_refused_by_the_parser() {
+        for (args, msg) in [
+            (&["run"][..], "--config <FILE>"),
+            (&["replay"], "<FILE.tlog>"),
+            (&["train", "a.tlog"], "--out <MODEL.safetensors>"),
+            (
+                &["train", "a.tlog", "--out", "m", "--batch", "0"],
+                "`0` is not a whole number >= 1",
+            ),
+            (
+                &["train", "a.tlog", "--out", "m", "--lr", "-0.001"],
+                "`-0.001` is not a positive number",
+            ),
+            (&["sysid", "drag"], "<FILE.tlog>"),
+            (
+                &["sysid", "drag", "a.tlog", "--thrust-scale", "0"],
+                "`0` is not a positive number",
+            ),
+            (&["check-config"], "Usage: whiskerd check-config <FILE>"),
+            (
+                &["check-config", "a.toml", "--config", "b.toml"],
+                "cannot be used with",
+            ),
+            (&["configure", "--out", "x.toml"], "--from-autopilot <URL>"),
+            (&["completions", "tcsh"], "invalid value 'tcsh'"),
+        ] {
+            let e = match Cli::try_parse_from(
+                std::iter::once("whiskerd").chain(args.iter().copied()),
+            ) {
+                Ok(c) => panic!("{args:?} parsed: {:?}", c.command),
+                Err(e) => e.to_string(),
+            };
+            assert!(e.contains(msg), "{args:?}: {e}");
+        }
+    }
+}

@@ -585,10 +585,9 @@ fn cli_export_command() {
         .args(["export", p.to_str().unwrap()])
         .output()
         .unwrap();
-    assert!(!o.status.success());
-    assert!(
-        String::from_utf8_lossy(&o.stderr).contains("usage: whiskerd export FILE.tlog --csv DIR")
-    );
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr)
+        .contains("Usage: whiskerd export --csv <DIR> <FILE.tlog>"));
     // A missing input file: a clear error naming it.
     let o = std::process::Command::new(bin)
         .args([

@@ -1,21 +1,5 @@
-//! `hil live`: fly a scenario in real time with the mock autopilot on a socket.
-//!
-//! ```text
-//! hil live SCENARIO [--autopilot ENDPOINT] [--profile px4|ardupilot] [--bridge]
-//!                   [--seed N] [--truth] [--sr HZ] [--speed X] [--odometry-ned]
-//! ```
-//!
-//! - `--autopilot`: where the mock talks (default `udpout:127.0.0.1:14550`; also
-//!   `udpin:`, `tcpin:`, `tcpout:`).
-//! - `--profile`: `px4` (default) or `ardupilot`.
-//! - `--bridge`: also publish WHISKER_RAW as the whisker bridge (component 158).
-//! - `--truth`: also send WHISKER_SIM_TRUTH at the scenario's truth rate (simulation
-//!   only: never on a real vehicle's link).
-//! - `--sr HZ`: ArduPilot `SRx_*` rates of the groups the profile uses (default 0, as
-//!   ArduCopter: nothing but HEARTBEAT until requested).
-//! - `--speed X`: simulation seconds per wall second (default 1).
-//! - `--odometry-ned`: ODOMETRY velocity in LOCAL_NED as PX4 ≥ 1.14 sends it (default
-//!   BODY_FRD).
+//! `hil live`: fly a scenario in real time with the mock autopilot on a socket
+//! (`hil live --help` lists the options: [`LiveArgs`]).
 //!
 //! The run ends with the scenario (landed, or `sim.max_duration`).
 
@@ -29,14 +13,11 @@ use super::transport::{Endpoint, EndpointError};
 use super::world::{World, WorldError};
 use crate::scenario::{Scenario, ScenarioError};
 
-/// Usage of `hil live`.
-pub const USAGE: &str = "usage: hil live SCENARIO [--autopilot ENDPOINT] [--profile px4|ardupilot] [--bridge] [--seed N] [--truth] [--sr HZ] [--speed X] [--odometry-ned]";
-
 /// Errors of `hil live`.
 #[derive(Debug, thiserror::Error)]
 pub enum LiveError {
-    /// Bad command line.
-    #[error("{0}\n{USAGE}")]
+    /// Bad command line (the message and the usage).
+    #[error("{0}")]
     Usage(String),
     /// Bad endpoint.
     #[error(transparent)]
@@ -53,84 +34,58 @@ pub enum LiveError {
 }
 
 /// Parsed `hil live` command line.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, clap::Args)]
 pub struct LiveArgs {
-    /// Scenario file.
+    /// Scenario file (TOML): vehicle, wind, touch, trajectory.
+    #[arg(value_name = "SCENARIO")]
     pub scenario: PathBuf,
-    /// Endpoint.
+    /// Where the mock autopilot talks: `udpout:HOST:PORT`, `udpin:ADDR:PORT`,
+    /// `tcpin:ADDR:PORT` or `tcpout:HOST:PORT`.
+    #[arg(
+        long,
+        value_name = "ENDPOINT",
+        default_value = "udpout:127.0.0.1:14550"
+    )]
     pub autopilot: Endpoint,
-    /// Profile.
+    /// Which autopilot the mock imitates.
+    #[arg(long, value_enum, ignore_case = true, default_value_t = ProfileKind::Px4)]
     pub profile: ProfileKind,
-    /// Run the whisker bridge.
+    /// Also publish WHISKER_RAW as the whisker bridge (component 158).
+    #[arg(long)]
     pub bridge: bool,
-    /// Seed override.
+    /// Seed of the world's noise [default: the scenario's].
+    #[arg(long, value_name = "N")]
     pub seed: Option<u64>,
-    /// Send the truth message.
+    /// Also send WHISKER_SIM_TRUTH at the scenario's truth rate (simulation only: never on
+    /// a real vehicle's link).
+    #[arg(long)]
     pub truth: bool,
-    /// ArduPilot SRx rates [Hz].
+    /// ArduPilot `SRx_*` rates of the stream groups the profile uses [Hz]; 0 is
+    /// ArduCopter's default: nothing but HEARTBEAT until requested.
+    #[arg(long = "sr", value_name = "HZ", value_parser = whiskerd::cli::non_negative, allow_negative_numbers = true, default_value_t = 0.0)]
     pub sr_hz: f64,
-    /// Speed factor.
+    /// Simulation seconds per wall-clock second.
+    #[arg(long, value_name = "X", value_parser = whiskerd::cli::positive, allow_negative_numbers = true, default_value_t = 1.0)]
     pub speed: f64,
-    /// ODOMETRY velocity in NED.
+    /// ODOMETRY velocity in LOCAL_NED as PX4 >= 1.14 sends it [default: BODY_FRD].
+    #[arg(long)]
     pub odometry_ned: bool,
 }
 
-fn value<'a>(it: &mut std::slice::Iter<'a, String>, opt: &str) -> Result<&'a String, LiveError> {
-    it.next()
-        .ok_or_else(|| LiveError::Usage(format!("{opt} needs a value")))
+/// `hil live` alone, for [`parse_live`].
+#[derive(clap::Parser)]
+#[command(name = "hil live")]
+struct LiveCommand {
+    #[command(flatten)]
+    args: LiveArgs,
 }
 
-fn positive(v: &str, opt: &str, allow_zero: bool) -> Result<f64, LiveError> {
-    match v.parse::<f64>() {
-        Ok(x) if x.is_finite() && (x > 0.0 || (allow_zero && x == 0.0)) => Ok(x),
-        _ => Err(LiveError::Usage(format!(
-            "{opt}: `{v}` is not a valid number"
-        ))),
-    }
-}
-
-/// Parses the arguments after `live`.
+/// Parses the arguments after `live` (the grammar of `hil live`).
 pub fn parse_live(args: &[String]) -> Result<LiveArgs, LiveError> {
-    let mut a = LiveArgs {
-        scenario: PathBuf::new(),
-        autopilot: Endpoint::UdpOut("127.0.0.1:14550".into()),
-        profile: ProfileKind::Px4,
-        bridge: false,
-        seed: None,
-        truth: false,
-        sr_hz: 0.0,
-        speed: 1.0,
-        odometry_ned: false,
-    };
-    let mut scenario = None;
-    let mut it = args.iter();
-    while let Some(s) = it.next() {
-        match s.as_str() {
-            "--autopilot" => a.autopilot = value(&mut it, s)?.parse()?,
-            "--profile" => a.profile = value(&mut it, s)?.parse().map_err(LiveError::Usage)?,
-            "--bridge" => a.bridge = true,
-            "--truth" => a.truth = true,
-            "--odometry-ned" => a.odometry_ned = true,
-            "--seed" => {
-                let v = value(&mut it, s)?;
-                a.seed = Some(v.parse().map_err(|_| {
-                    LiveError::Usage(format!("--seed: `{v}` is not a non-negative integer"))
-                })?)
-            }
-            "--sr" => a.sr_hz = positive(value(&mut it, s)?, s, true)?,
-            "--speed" => a.speed = positive(value(&mut it, s)?, s, false)?,
-            o if o.starts_with("--") => {
-                return Err(LiveError::Usage(format!("unknown option `{o}`")))
-            }
-            f => {
-                if scenario.replace(PathBuf::from(f)).is_some() {
-                    return Err(LiveError::Usage("more than one scenario given".into()));
-                }
-            }
-        }
-    }
-    a.scenario = scenario.ok_or_else(|| LiveError::Usage("no scenario given".into()))?;
-    Ok(a)
+    use clap::Parser;
+    LiveCommand::try_parse_from(std::iter::once("live").chain(args.iter().map(String::as_str)))
+        .map(|c| c.args)
+        .map_err(|e| LiveError::Usage(e.to_string()))
 }
 
 /// Builds the mock's configuration for `a` (the scenario gives the truth rate and the
@@ -246,21 +201,31 @@ mod tests {
             }
         );
         let bad = [
-            (vec![], "no scenario"),
+            (vec![], "required arguments were not provided"),
             (
                 vec!["s.toml", "--profile", "inav"],
-                "unknown autopilot profile",
+                "invalid value 'inav' for '--profile <PROFILE>'",
             ),
             (
                 vec!["s.toml", "--autopilot", "serial:/dev/ttyS0:57600"],
-                "endpoint",
+                "expected udpout:HOST:PORT",
             ),
-            (vec!["s.toml", "--seed", "x"], "not a non-negative integer"),
-            (vec!["s.toml", "--speed", "0"], "not a valid number"),
-            (vec!["s.toml", "--sr", "-1"], "not a valid number"),
-            (vec!["s.toml", "--seed"], "needs a value"),
-            (vec!["s.toml", "--brige"], "unknown option `--brige`"),
-            (vec!["a.toml", "b.toml"], "more than one scenario"),
+            (
+                vec!["s.toml", "--seed", "x"],
+                "invalid value 'x' for '--seed <N>'",
+            ),
+            (
+                vec!["s.toml", "--speed", "0"],
+                "`0` is not a positive number",
+            ),
+            (vec!["s.toml", "--sr", "-1"], "`-1` is not a number >= 0"),
+            (vec!["s.toml", "--sr", "nan"], "`nan` is not a number >= 0"),
+            (
+                vec!["s.toml", "--seed"],
+                "a value is required for '--seed <N>'",
+            ),
+            (vec!["s.toml", "--brige"], "unexpected argument '--brige'"),
+            (vec!["a.toml", "b.toml"], "unexpected argument 'b.toml'"),
         ];
         for (args, msg) in bad {
             let e = parse_live(&v(&args)).unwrap_err().to_string();

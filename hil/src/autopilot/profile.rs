@@ -33,12 +33,13 @@ pub mod ids {
     pub const STATUSTEXT: u32 = 253;
 }
 
-/// Which autopilot the mock imitates.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+/// Which autopilot the mock imitates (on the command line: `px4`, `ardupilot`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, clap::ValueEnum)]
 pub enum ProfileKind {
     /// PX4 (MAV_AUTOPILOT_PX4).
     Px4,
     /// ArduPilot / ArduCopter (MAV_AUTOPILOT_ARDUPILOTMEGA).
+    #[value(name = "ardupilot", alias = "apm", alias = "arducopter")]
     ArduPilot,
 }
 

@@ -1,80 +1,99 @@
 //! The `hil` command line: fly a scenario of the simulated world.
 //!
-//! ```text
-//! hil fly SCENARIO [--seed N] [--out|--record FILE.tlog [--profile px4|ardupilot]]
-//! hil live SCENARIO [--autopilot ENDPOINT] [--profile px4|ardupilot] [--bridge] ...
-//! hil demo [SCENARIO] [--profile px4|ardupilot] [--bridge] [--seconds S] [--record DIR] [--gcs ENDPOINT]
-//! hil sitl-whiskers --autopilot ENDPOINT --daemon ENDPOINT [--scenario FILE] [--rate HZ] [--no-shield] [--seed N]
-//! ```
-//!
 //! `demo` runs the whole system with no hardware: the mock autopilot flying the scenario in
 //! real time, the whiskers on the emulated I2C bus (or the bridge), and the daemon.
 //!
-//! Fast mode: the world is stepped as fast as the CPU allows and a per-phase summary of the
-//! truth is printed. `--record` writes the flight as the daemon would have recorded it
-//! (`hil::recording`: the mock autopilot's streams, the daemon's stream requests, whisker
+//! Fast mode (`fly`): the world is stepped as fast as the CPU allows and a per-phase summary
+//! of the truth is printed. `--record` writes the flight as the daemon would have recorded
+//! it (`hil::recording`: the mock autopilot's streams, the daemon's stream requests, whisker
 //! readings, truth) to a `.tlog`.
 
-use anyhow::{bail, Context};
+use anyhow::Context;
+use clap::{Args, Parser, Subcommand};
+use hil::autopilot::ProfileKind;
 use hil::scenario::Scenario;
 use hil::sim::{Sim, StepOutput};
 use hil::trajectory::Phase;
+use std::path::PathBuf;
 
-const USAGE: &str = "usage: hil fly SCENARIO [--seed N] [--out|--record FILE.tlog [--profile px4|ardupilot]]\n       hil demo [SCENARIO] [--profile px4|ardupilot] [--bridge] [--seconds S] [--record DIR] [--gcs ENDPOINT] [--seed N]\n       hil live SCENARIO [--autopilot ENDPOINT] [--profile px4|ardupilot] [--bridge] [--seed N] [--truth] [--sr HZ] [--speed X] [--odometry-ned]\n       hil sitl-whiskers --autopilot ENDPOINT --daemon ENDPOINT [--scenario FILE] [--rate HZ] [--no-shield] [--seed N]";
-
-/// Parsed command line of `hil fly`.
-#[derive(Debug, PartialEq)]
-struct FlyArgs {
-    scenario: String,
-    seed: Option<u64>,
-    record: Option<std::path::PathBuf>,
-    profile: hil::autopilot::ProfileKind,
+/// The simulated world around whiskerd: a multirotor with whiskers in wind and touch, and a
+/// mock autopilot (PX4 or ArduPilot) that streams it over MAVLink.
+///
+/// `hil demo` runs the whole system with no hardware. `hil fly` writes simulated flights
+/// for `whiskerd replay`, `sysid` and `train`; `hil live` and `hil sitl-whiskers` feed a
+/// daemon running in another process.
+#[derive(Debug, Parser)]
+#[command(name = "hil", version, propagate_version = true, max_term_width = 100)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
 }
 
-fn parse_fly(args: &[String]) -> anyhow::Result<FlyArgs> {
-    let mut scenario = None;
-    let mut seed = None;
-    let mut record = None;
-    let mut profile = None;
-    let mut it = args.iter();
-    while let Some(a) = it.next() {
-        match a.as_str() {
-            "--seed" => {
-                let v = it.next().context("--seed needs a value")?;
-                seed = Some(
-                    v.parse::<u64>()
-                        .with_context(|| format!("--seed: `{v}` is not a non-negative integer"))?,
-                );
-            }
-            // `--out` is the issue's name for it.
-            "--record" | "--out" => {
-                record = Some(
-                    it.next()
-                        .with_context(|| format!("{a} needs a file"))?
-                        .into(),
-                );
-            }
-            "--profile" => {
-                let v = it.next().context("--profile needs a value")?;
-                profile = Some(v.parse().map_err(anyhow::Error::msg)?);
-            }
-            s if s.starts_with("--") => bail!("unknown option `{s}`\n{USAGE}"),
-            s => {
-                if scenario.replace(s.to_string()).is_some() {
-                    bail!("more than one scenario given\n{USAGE}");
-                }
-            }
-        }
-    }
-    if profile.is_some() && record.is_none() {
-        bail!("--profile applies to --record only\n{USAGE}");
-    }
-    Ok(FlyArgs {
-        scenario: scenario.context(USAGE)?,
-        seed,
-        record,
-        profile: profile.unwrap_or(hil::autopilot::ProfileKind::Px4),
-    })
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Fly a scenario as fast as the CPU allows and print a summary of the truth per phase;
+    /// optionally record the flight as the daemon would have.
+    Fly(FlyArgs),
+    /// Run the whole system without hardware: the mock autopilot flies the scenario in real
+    /// time, the daemon estimates, and the estimates are printed beside the truth.
+    Demo(DemoArgs),
+    /// Fly a scenario in real time with the mock autopilot on a MAVLink socket, for a daemon
+    /// (or a ground station) in another process.
+    Live(hil::autopilot::live::LiveArgs),
+    /// Simulate whisker readings on an autopilot SITL's truth and route them to the daemon
+    /// with every autopilot frame (until interrupted).
+    SitlWhiskers(hil::sitl::whiskers::RouterArgs),
+    /// Print a shell completion script (e.g. `hil completions bash`).
+    Completions(whiskerd::cli::CompletionsArgs),
+}
+
+/// Parsed command line of `hil fly`.
+#[derive(Debug, PartialEq, Args)]
+struct FlyArgs {
+    /// Scenario file (TOML): vehicle, wind, touch, trajectory.
+    scenario: String,
+    /// Seed of the world's noise [default: the scenario's].
+    #[arg(long, value_name = "N")]
+    seed: Option<u64>,
+    /// Record the flight as the daemon would have (autopilot streams, whisker readings,
+    /// truth) to this .tlog.
+    #[arg(long, value_name = "FILE.tlog", visible_alias = "out")]
+    record: Option<PathBuf>,
+    /// Which autopilot's streams the recording holds.
+    #[arg(long, value_enum, ignore_case = true, requires = "record", default_value_t = ProfileKind::Px4)]
+    profile: ProfileKind,
+}
+
+/// Parsed command line of `hil demo`.
+#[derive(Debug, Args)]
+struct DemoArgs {
+    /// Scenario file (TOML) [default: hil/scenarios/four_phase.toml].
+    scenario: Option<PathBuf>,
+    /// Which autopilot the mock imitates.
+    #[arg(long, value_enum, ignore_case = true, default_value_t = ProfileKind::Px4)]
+    profile: ProfileKind,
+    /// The whiskers come as WHISKER_RAW from the mock's whisker bridge instead of the
+    /// emulated I2C bus.
+    #[arg(long)]
+    bridge: bool,
+    /// Stop after this long [s] [default: when the scenario ends].
+    #[arg(
+        long,
+        value_name = "S",
+        value_parser = whiskerd::cli::positive,
+        allow_negative_numbers = true
+    )]
+    seconds: Option<f64>,
+    /// The daemon records its flight into this directory [default: no recording].
+    #[arg(long, value_name = "DIR")]
+    record: Option<PathBuf>,
+    /// Also publish the estimates to this ground-station endpoint (e.g.
+    /// `udpout:127.0.0.1:14550`); repeatable.
+    #[arg(long, value_name = "ENDPOINT")]
+    gcs: Vec<String>,
+    /// Seed of the world's noise [default: the scenario's].
+    #[arg(long, value_name = "N")]
+    seed: Option<u64>,
 }
 
 #[derive(Default)]
@@ -221,42 +240,23 @@ fn fly(a: &FlyArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// `hil demo [SCENARIO] [--profile px4|ardupilot] [--bridge] [--seconds S] [--record DIR]
-/// [--gcs ENDPOINT] [--seed N]`: the mock autopilot flies the scenario in real time and the
-/// daemon estimates against it; estimates are printed beside the truth once a second.
-fn demo(args: &[String]) -> anyhow::Result<()> {
+/// `hil demo`: the mock autopilot flies the scenario in real time and the daemon estimates
+/// against it; estimates are printed beside the truth once a second.
+fn demo(a: DemoArgs) -> anyhow::Result<()> {
     use hil::demo::{prepare, workspace_path, DemoOptions};
     use whiskerd::config::WhiskerSource;
-    let mut opts = DemoOptions::new(workspace_path("hil/scenarios/four_phase.toml"));
-    let mut seconds: Option<f64> = None;
-    let mut it = args.iter();
-    while let Some(a) = it.next() {
-        let mut value = || it.next().with_context(|| format!("{a} needs a value"));
-        match a.as_str() {
-            "--profile" => opts.profile = value()?.parse().map_err(anyhow::Error::msg)?,
-            "--bridge" => opts.whiskers = WhiskerSource::Mavlink,
-            "--seconds" => {
-                let v = value()?;
-                seconds = Some(
-                    v.parse::<f64>()
-                        .ok()
-                        .filter(|s| s.is_finite() && *s > 0.0)
-                        .with_context(|| format!("--seconds: `{v}` is not a positive number"))?,
-                );
-            }
-            "--record" => opts.record_dir = Some(value()?.into()),
-            "--gcs" => opts.outputs.push(value()?.clone()),
-            "--seed" => {
-                let v = value()?;
-                opts.seed = Some(
-                    v.parse::<u64>()
-                        .with_context(|| format!("--seed: `{v}` is not a non-negative integer"))?,
-                );
-            }
-            s if s.starts_with("--") => bail!("unknown option `{s}`\n{USAGE}"),
-            s => opts.scenario = s.into(),
-        }
+    let mut opts = DemoOptions::new(
+        a.scenario
+            .unwrap_or_else(|| workspace_path("hil/scenarios/four_phase.toml")),
+    );
+    opts.profile = a.profile;
+    if a.bridge {
+        opts.whiskers = WhiskerSource::Mavlink;
     }
+    opts.record_dir = a.record;
+    opts.outputs = a.gcs;
+    opts.seed = a.seed;
+    let seconds = a.seconds;
     let demo = prepare(&opts)?;
     let hil::demo::Demo {
         mock,
@@ -343,9 +343,9 @@ fn print_estimate(r: &whiskerd::pipeline::Report, truth: Option<&hil::sim::Truth
 
 /// `hil sitl-whiskers`: whisker readings from the simulated physics on an autopilot SITL's
 /// truth, routed to the daemon with every autopilot frame (runs until interrupted).
-fn sitl_whiskers(args: &[String]) -> anyhow::Result<()> {
-    use hil::sitl::whiskers::{run, RouterOptions};
-    let (opts, scenario) = RouterOptions::parse(args).map_err(anyhow::Error::msg)?;
+fn sitl_whiskers(args: &hil::sitl::whiskers::RouterArgs) -> anyhow::Result<()> {
+    use hil::sitl::whiskers::run;
+    let (opts, scenario) = args.options();
     let loaded =
         Scenario::load(&scenario).with_context(|| format!("scenario {}", scenario.display()))?;
     println!(
@@ -362,22 +362,22 @@ fn sitl_whiskers(args: &[String]) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// `hil --help` prints [`USAGE`]; errors print their cause chain ([`whiskerd::cli`]).
+/// Errors print their cause chain, usage errors exit with 2 ([`whiskerd::cli`]).
 fn main() -> std::process::ExitCode {
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    whiskerd::cli::main("hil", USAGE, &args, || run(&args))
+    whiskerd::cli::main("hil", |cli: Cli| run(cli.command))
 }
 
-/// The command named by `args[0]`.
-fn run(args: &[String]) -> anyhow::Result<()> {
-    match args.first().map(String::as_str) {
-        Some("fly") => fly(&parse_fly(&args[1..])?),
-        Some("demo") => demo(&args[1..]),
-        Some("live") => Ok(hil::autopilot::live::run_live(
-            &hil::autopilot::live::parse_live(&args[1..])?,
-        )?),
-        Some("sitl-whiskers") => sitl_whiskers(&args[1..]),
-        _ => bail!("{USAGE}"),
+/// Runs one command.
+fn run(command: Command) -> anyhow::Result<()> {
+    match command {
+        Command::Fly(a) => fly(&a),
+        Command::Demo(a) => demo(a),
+        Command::Live(a) => Ok(hil::autopilot::live::run_live(&a)?),
+        Command::SitlWhiskers(a) => sitl_whiskers(&a),
+        Command::Completions(a) => {
+            a.write::<Cli>("hil", &mut std::io::stdout());
+            Ok(())
+        }
     }
 }
 
@@ -386,8 +386,21 @@ mod tests {
     use super::*;
     use hil::autopilot::ProfileKind::{ArduPilot, Px4};
 
-    fn v(s: &[&str]) -> Vec<String> {
-        s.iter().map(|x| x.to_string()).collect()
+    fn parse_fly(args: &[&str]) -> Result<FlyArgs, String> {
+        let argv = ["hil", "fly"].into_iter().chain(args.iter().copied());
+        match Cli::try_parse_from(argv)
+            .map_err(|e| e.to_string())?
+            .command
+        {
+            Command::Fly(a) => Ok(a),
+            c => panic!("not fly: {c:?}"),
+        }
+    }
+
+    #[test]
+    fn the_command_line_is_consistent() {
+        use clap::CommandFactory;
+        Cli::command().debug_assert();
     }
 
     #[test]
@@ -411,12 +424,16 @@ mod tests {
                 ("a.toml", None, Some("f.tlog"), ArduPilot),
             ),
             (
+                vec!["--record", "f.tlog", "--profile", "ArduCopter", "a.toml"],
+                ("a.toml", None, Some("f.tlog"), ArduPilot),
+            ),
+            (
                 vec!["a.toml", "--out", "g.tlog"],
                 ("a.toml", None, Some("g.tlog"), Px4),
             ),
         ];
         for (args, (sc, seed, record, profile)) in ok {
-            let p = parse_fly(&v(&args)).unwrap();
+            let p = parse_fly(&args).unwrap();
             assert_eq!(
                 p,
                 FlyArgs {
@@ -428,23 +445,29 @@ mod tests {
             );
         }
         let bad = [
-            (vec![], "usage"),
-            (vec!["a.toml", "--seed"], "--seed needs a value"),
-            (vec!["a.toml", "--seed", "-3"], "not a non-negative integer"),
-            (vec!["a.toml", "--sed", "3"], "unknown option `--sed`"),
-            (vec!["a.toml", "b.toml"], "more than one scenario"),
-            (vec!["a.toml", "--record"], "--record needs a file"),
+            (vec![], "required arguments were not provided"),
+            (
+                vec!["a.toml", "--seed"],
+                "a value is required for '--seed <N>'",
+            ),
+            (
+                vec!["a.toml", "--seed", "x"],
+                "invalid value 'x' for '--seed <N>'",
+            ),
+            (vec!["a.toml", "--sed", "3"], "unexpected argument '--sed'"),
+            (vec!["a.toml", "b.toml"], "unexpected argument 'b.toml'"),
+            (
+                vec!["a.toml", "--record"],
+                "a value is required for '--record <FILE.tlog>'",
+            ),
             (
                 vec!["a.toml", "--record", "f.tlog", "--profile", "inav"],
-                "unknown autopilot profile `inav`",
+                "invalid value 'inav' for '--profile <PROFILE>'",
             ),
-            (
-                vec!["a.toml", "--profile", "px4"],
-                "applies to --record only",
-            ),
+            (vec!["a.toml", "--profile", "px4"], "--record <FILE.tlog>"),
         ];
         for (args, msg) in bad {
-            let e = parse_fly(&v(&args)).unwrap_err().to_string();
+            let e = parse_fly(&args).unwrap_err();
             assert!(e.contains(msg), "{args:?}: {e}");
         }
     }

@@ -66,53 +66,78 @@ pub struct RouterOptions {
     pub seed: u64,
 }
 
-impl RouterOptions {
-    /// Usage of `hil sitl-whiskers`.
-    pub const USAGE: &'static str = "hil sitl-whiskers --autopilot ENDPOINT --daemon ENDPOINT [--scenario FILE] [--rate HZ] [--no-shield] [--seed N]";
+/// The command line of `hil sitl-whiskers` ([`RouterArgs::options`] makes the router's).
+#[derive(Debug, Clone, clap::Args)]
+pub struct RouterArgs {
+    /// The autopilot SITL's MAVLink port (e.g. `tcpout:127.0.0.1:5763`, ArduPilot's SERIAL2).
+    #[arg(long, value_name = "ENDPOINT", value_parser = endpoint)]
+    pub autopilot: String,
+    /// The daemon's side (e.g. `udpout:127.0.0.1:14540` towards a daemon on `udpin:`).
+    #[arg(long, value_name = "ENDPOINT", value_parser = endpoint)]
+    pub daemon: String,
+    /// Scenario file whose vehicle and `[whiskers]` truth the physics uses [default:
+    /// hil/scenarios/hover.toml].
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<std::path::PathBuf>,
+    /// Whisker publication rate, the SIM_STATE rate asked for [Hz], at most 400.
+    #[arg(long, value_name = "HZ", value_parser = rate, allow_negative_numbers = true, default_value_t = 50.0)]
+    pub rate: f64,
+    /// Expose the whiskers to the wind while disarmed too [default: shielded on the ground].
+    #[arg(long)]
+    pub no_shield: bool,
+    /// Seed of the whisker noise and mounting offsets.
+    #[arg(long, value_name = "N", default_value_t = 1)]
+    pub seed: u64,
+}
 
-    /// Parses `hil sitl-whiskers` arguments: the options and the scenario file whose
-    /// vehicle and `[whiskers]` truth the physics uses (default `hil/scenarios/hover.toml`).
-    pub fn parse(args: &[String]) -> Result<(Self, std::path::PathBuf), String> {
-        let mut o = RouterOptions {
-            autopilot: String::new(),
-            daemon: String::new(),
-            rate_hz: 50.0,
-            shield_on_ground: true,
-            seed: 1,
+fn endpoint(s: &str) -> Result<String, String> {
+    s.parse::<Endpoint>().map_err(|e| e.to_string())?;
+    Ok(s.to_string())
+}
+
+fn rate(s: &str) -> Result<f64, String> {
+    s.parse::<f64>()
+        .ok()
+        .filter(|r| r.is_finite() && *r > 0.0 && *r <= 400.0)
+        .ok_or_else(|| format!("`{s}` is not a rate in (0, 400] Hz"))
+}
+
+impl RouterArgs {
+    /// The router's options and the scenario file.
+    pub fn options(&self) -> (RouterOptions, std::path::PathBuf) {
+        let o = RouterOptions {
+            autopilot: self.autopilot.clone(),
+            daemon: self.daemon.clone(),
+            rate_hz: self.rate,
+            shield_on_ground: !self.no_shield,
+            seed: self.seed,
         };
-        let mut scenario = crate::demo::workspace_path("hil/scenarios/hover.toml");
-        let mut it = args.iter();
-        while let Some(a) = it.next() {
-            let mut value = || it.next().ok_or_else(|| format!("{a} needs a value"));
-            match a.as_str() {
-                "--autopilot" => o.autopilot = value()?.clone(),
-                "--daemon" => o.daemon = value()?.clone(),
-                "--scenario" => scenario = value()?.into(),
-                "--rate" => {
-                    let v = value()?;
-                    o.rate_hz = v
-                        .parse::<f64>()
-                        .ok()
-                        .filter(|r| r.is_finite() && *r > 0.0 && *r <= 400.0)
-                        .ok_or_else(|| format!("--rate: `{v}` is not a rate in (0, 400] Hz"))?;
-                }
-                "--seed" => {
-                    let v = value()?;
-                    o.seed = v
-                        .parse()
-                        .map_err(|_| format!("--seed: `{v}` is not a non-negative integer"))?;
-                }
-                "--no-shield" => o.shield_on_ground = false,
-                x => return Err(format!("unknown argument `{x}`\nusage: {}", Self::USAGE)),
-            }
-        }
-        for (name, v) in [("--autopilot", &o.autopilot), ("--daemon", &o.daemon)] {
-            if v.is_empty() {
-                return Err(format!("{name} is required\nusage: {}", Self::USAGE));
-            }
-            v.parse::<Endpoint>().map_err(|e| format!("{name}: {e}"))?;
-        }
-        Ok((o, scenario))
+        let scenario = self
+            .scenario
+            .clone()
+            .unwrap_or_else(|| crate::demo::workspace_path("hil/scenarios/hover.toml"));
+        (o, scenario)
+    }
+}
+
+/// `hil sitl-whiskers` alone, for [`RouterOptions::parse`].
+#[derive(clap::Parser)]
+#[command(name = "hil sitl-whiskers")]
+struct RouterCommand {
+    #[command(flatten)]
+    args: RouterArgs,
+}
+
+impl RouterOptions {
+    /// Parses `hil sitl-whiskers` arguments ([`RouterArgs`]): the options and the scenario
+    /// file.
+    pub fn parse(args: &[String]) -> Result<(Self, std::path::PathBuf), String> {
+        use clap::Parser;
+        RouterCommand::try_parse_from(
+            std::iter::once("sitl-whiskers").chain(args.iter().map(String::as_str)),
+        )
+        .map(|c| c.args.options())
+        .map_err(|e| e.to_string())
     }
 }
 
@@ -508,9 +533,9 @@ mod tests {
             (vec![], ""),
             (vec!["--rate", "0"], "not a rate"),
             (vec!["--rate", "x"], "not a rate"),
-            (vec!["--seed", "-1"], "not a non-negative integer"),
-            (vec!["--bogus"], "unknown argument `--bogus`"),
-            (vec!["--seed"], "--seed needs a value"),
+            (vec!["--seed", "x"], "invalid value 'x' for '--seed <N>'"),
+            (vec!["--bogus"], "unexpected argument '--bogus'"),
+            (vec!["--seed"], "a value is required for '--seed <N>'"),
         ] {
             let mut a = v(&ok);
             a.extend(v(&extra));
@@ -520,7 +545,10 @@ mod tests {
             }
         }
         let e = RouterOptions::parse(&v(&["--autopilot", "tcpout:a:1"])).unwrap_err();
-        assert!(e.contains("--daemon is required"), "{e}");
+        assert!(
+            e.contains("required") && e.contains("--daemon <ENDPOINT>"),
+            "{e}"
+        );
         let e = RouterOptions::parse(&v(&[
             "--autopilot",
             "serial:/dev/x",
