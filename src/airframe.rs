@@ -365,7 +365,9 @@ impl Airframe {
                     ) {
                         (Some(lo), Some(hi)) if hi > lo => Some((lo, hi)),
                         _ => {
-                            notes.push(format!("PWM_MAIN_MIN{ch}/MAX{ch} not read"));
+                            notes.push(format!(
+                                "PWM_MAIN_MIN{ch}/MAX{ch} not read (PX4 SITL has none): the PWM range is not checked"
+                            ));
                             None
                         }
                     };
@@ -405,6 +407,19 @@ impl Airframe {
                 channel: channel_of[i],
                 pwm_range: range_of[i],
             });
+        }
+        if let Some(r) = rotors
+            .iter()
+            .filter_map(|r| r.position_b)
+            .map(|p| p[0].hypot(p[1]))
+            .find(|&arm| arm > 1.0)
+        {
+            // Allocation only needs the geometry's proportions; some airframes (SIH's)
+            // set it in units of the arm.
+            notes.push(format!(
+                "CA_ROTORn_PX/PY put a rotor {r:.2} m from the centre of mass: the geometry may be \
+                 normalized; measure the arms"
+            ));
         }
         let thrust_model_factor = p.get("THR_MDL_FAC").map(|f| f.clamp(0.0, 1.0));
         if thrust_model_factor.is_none() {
@@ -674,9 +689,6 @@ fn rotor_keys(idx: &[usize]) -> String {
 /// Why `configure` cannot write a configuration.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigureError {
-    /// A rotor's PWM range or channel is unknown and the base has none to offer.
-    #[error("{0}")]
-    Incomplete(String),
     /// The written configuration does not validate (a bug, or a base that does not).
     #[error("the written configuration does not validate: {0}")]
     Invalid(#[from] crate::config::ConfigError),
@@ -753,20 +765,22 @@ pub fn starting_config(
                 )
             }
         };
-        let channel = match a.channel {
-            Some(c) => c,
-            None => {
-                return Err(ConfigureError::Incomplete(format!(
-                    "the autopilot's output channel of motor {} was not read",
-                    a.motor
-                )))
-            }
+        // Not read (e.g. PX4 SITL has no PWM_MAIN_MINn/MAXn): the stacks' defaults.
+        let (channel, ch_src) = match a.channel {
+            Some(c) => (c, "autopilot output mapping"),
+            None => (a.motor, "NOMINAL: not read, motor n on channel n assumed"),
         };
-        let Some((lo, hi)) = a.pwm_range else {
-            return Err(ConfigureError::Incomplete(format!(
-                "the PWM range of motor {} was not read",
-                a.motor
-            )));
+        let ((lo, hi), lo_src, hi_src) = match a.pwm_range {
+            Some(r) => (
+                r,
+                "autopilot: PWM at zero thrust",
+                "autopilot: PWM at full thrust",
+            ),
+            None => (
+                (1000.0, 2000.0),
+                "NOMINAL: not read from the autopilot",
+                "NOMINAL: not read from the autopilot",
+            ),
         };
         let (km, km_src) = match a.yaw_torque_coeff {
             Some(k) => (k, "CA_ROTORn_KM"),
@@ -790,9 +804,9 @@ pub fn starting_config(
              thrust_max = {:?}                # [N] {thrust_src}\n\
              thrust_model_factor = {:?}       # [-] autopilot ({f_src})\n\
              yaw_torque_coeff = {:?}          # [m] {km_src}\n\
-             pwm_min = {}                     # [us] autopilot: PWM at zero thrust\n\
-             pwm_max = {}                     # [us] autopilot: PWM at full thrust\n\
-             output_channel = {}               # autopilot output mapping\n",
+             pwm_min = {}                     # [us] {lo_src}\n\
+             pwm_max = {}                     # [us] {hi_src}\n\
+             output_channel = {}               # {ch_src}\n",
             a.motor,
             a.angle_deg,
             spin_name(a.spin),
@@ -1138,6 +1152,26 @@ mod tests {
         assert!((4.0 * cfg.rotors[0].thrust_max * 0.5 - 1.5 * 9.80665).abs() < 1e-3);
         assert_eq!(cfg.daemon.autopilot, "udpin:0.0.0.0:14540");
         assert_eq!(check(&cfg, &af), Vec::new());
+        // PX4 SITL has no PWM_MAIN_MINn/MAXn: the range is not checked, configure writes
+        // PX4's default and says so.
+        let mut sitl = p.clone();
+        for ch in 1..=4 {
+            sitl.values.remove(&format!("PWM_MAIN_MIN{ch}"));
+            sitl.values.remove(&format!("PWM_MAIN_MAX{ch}"));
+        }
+        let af_sitl = Airframe::from_params(&sitl).unwrap();
+        assert_eq!(af_sitl.rotors[0].pwm_range, None);
+        assert!(af_sitl
+            .notes
+            .iter()
+            .any(|n| n.starts_with("PWM_MAIN_MIN1/MAX1 not read")));
+        let text = starting_config(&af_sitl, &shipped(), "b", "udpin:0.0.0.0:14540", None).unwrap();
+        assert!(
+            text.contains("pwm_min = 1000                     # [us] NOMINAL"),
+            "{text}"
+        );
+        let c = Config::from_toml_str(&text, "x").unwrap();
+        assert!(check(&c, &af_sitl).is_empty());
         // The hexa config against it: count first, geometry per rotor.
         let f = check(&shipped(), &af);
         assert_eq!(

@@ -304,12 +304,14 @@ fn configure_cmd(a: ConfigureArgs) -> anyhow::Result<()> {
     let text = whiskerd::airframe::starting_config(&af, &base, &base_name, url, mass)?;
     std::fs::write(&a.out, &text).with_context(|| format!("writing {out}"))?;
     println!(
-        "{out}: {} ({} rotors, PWM {}-{} us, thrust_model_factor {}); {} parameters read, {} missing",
+        "{out}: {} ({} rotors, PWM {}, thrust_model_factor {}); {} parameters read, {} missing",
         af.frame,
         af.rotors.len(),
-        af.rotors[0].pwm_range.map_or(0.0, |r| r.0),
-        af.rotors[0].pwm_range.map_or(0.0, |r| r.1),
-        af.thrust_model_factor.map_or("nominal".into(), |f| f.to_string()),
+        af.rotors[0]
+            .pwm_range
+            .map_or("nominal".into(), |(lo, hi)| format!("{lo:.0}-{hi:.0} us")),
+        af.thrust_model_factor
+            .map_or("nominal".into(), |f| f.to_string()),
         params.values.len(),
         params.missing.len()
     );

@@ -470,7 +470,7 @@ impl Core {
             return;
         }
         for f in &findings {
-            tracing::warn!(key = %f.key, "vehicle configuration disagrees with the autopilot: {}", f.message);
+            tracing::warn!("vehicle configuration disagrees with the autopilot: {f}");
         }
         let mut text = format!("whiskerd config {}", findings[0]);
         if findings.len() > 1 {

@@ -50,7 +50,9 @@ impl ParamEncoding {
         use d::MavParamType as T;
         let bits = value.to_bits();
         let v = match (self, ty) {
-            (_, T::MAV_PARAM_TYPE_REAL32) => f64::from(value),
+            // The shortest decimal that reads back as this f32 (0.65, not 0.649999976…):
+            // the value the user typed into the autopilot.
+            (_, T::MAV_PARAM_TYPE_REAL32) => value.to_string().parse().unwrap_or(f64::NAN),
             (ParamEncoding::CCast, T::MAV_PARAM_TYPE_UINT8 | T::MAV_PARAM_TYPE_INT8)
             | (ParamEncoding::CCast, T::MAV_PARAM_TYPE_UINT16 | T::MAV_PARAM_TYPE_INT16)
             | (ParamEncoding::CCast, T::MAV_PARAM_TYPE_UINT32 | T::MAV_PARAM_TYPE_INT32) => {
@@ -422,6 +424,11 @@ mod tests {
         assert_eq!(
             ParamEncoding::CCast.decode(f32::NAN, T::MAV_PARAM_TYPE_REAL32),
             None
+        );
+        // A float reads as the decimal the user set.
+        assert_eq!(
+            ParamEncoding::Bytewise.decode(0.65, T::MAV_PARAM_TYPE_REAL32),
+            Some(0.65)
         );
     }
 
