@@ -824,9 +824,26 @@ pub fn starting_config(
         );
         rotors.push(r);
     }
-    // Drag: the EKF's coefficients where the autopilot has them set.
+    // Drag: the EKF's drag model where the autopilot has one set (either coefficient
+    // positive). It is a complete model of its own, a bluff-body (quadratic) term and a
+    // momentum (linear in the airspeed, proportional to the thrust) term, so its missing
+    // terms are zero, not the base's: the base's μ1 on top of the momentum drag would
+    // count the linear drag twice.
     let rho = base.vehicle.air_density;
-    let (mu2, mu2_src) = match af.drag {
+    let ekf = af.drag.filter(|d| d.bcoef_x > 0.0 || d.bcoef_y > 0.0 || d.mcoef > 0.0);
+    let ekf_name = if af.kind == Autopilot::ArduPilot {
+        "EK3_DRAG_"
+    } else {
+        "EKF2_"
+    };
+    let (mu1, mu1_src) = match ekf {
+        Some(_) => (
+            0.0,
+            format!("the autopilot's EKF drag model ({ekf_name}*) has no other linear term; `whiskerd sysid drag`"),
+        ),
+        None => (base.drag.mu1, format!("NOMINAL ({base_name}): `whiskerd sysid drag`")),
+    };
+    let (mu2, mu2_src) = match ekf {
         Some(d) if d.bcoef_x > 0.0 && d.bcoef_y > 0.0 => {
             // a = ρ v² / (2 BCOEF): f = m ρ v² / (2 BCOEF), the mean of x and y.
             let b = 0.5 * (d.bcoef_x + d.bcoef_y);
@@ -835,9 +852,13 @@ pub fn starting_config(
                 format!("from the autopilot's EKF ballistic coefficients (mean {b:.1} kg/m^2): m rho / (2 BCOEF)"),
             )
         }
-        _ => (base.drag.mu2, format!("NOMINAL ({base_name})")),
+        Some(_) => (
+            0.0,
+            "the autopilot's EKF drag model has no bluff-body term (BCOEF 0)".to_string(),
+        ),
+        None => (base.drag.mu2, format!("NOMINAL ({base_name})")),
     };
-    let (k_rd, k_src) = match af.drag {
+    let (k_rd, k_src) = match ekf {
         Some(d) if d.mcoef > 0.0 => (
             d.mcoef / g,
             format!(
@@ -845,11 +866,16 @@ pub fn starting_config(
                 d.mcoef
             ),
         ),
-        _ => (base.drag.rotor_drag_coeff, format!("NOMINAL ({base_name})")),
+        Some(_) => (
+            0.0,
+            "the autopilot's EKF drag model has no momentum term (MCOEF 0)".to_string(),
+        ),
+        None => (base.drag.rotor_drag_coeff, format!("NOMINAL ({base_name})")),
     };
     let mut cfg = base.clone();
     cfg.vehicle.mass = mass;
     cfg.rotors = rotors;
+    cfg.drag.mu1 = mu1;
     cfg.drag.mu2 = (mu2 * 1e6).round() / 1e6;
     cfg.drag.rotor_drag_coeff = (k_rd * 1e6).round() / 1e6;
     cfg.filter.thrust_scale.initial = 1.0;
@@ -879,7 +905,7 @@ pub fn starting_config(
          gravity = {:?}\n\
          air_density = {:?}\n\n\
          [drag]\n\
-         mu1 = {:?}                        # [N/(m/s)] NOMINAL: `whiskerd sysid drag`\n\
+         mu1 = {:?}                        # [N/(m/s)] {mu1_src}\n\
          mu2 = {:?}                        # [N/(m/s)^2] {mu2_src}\n\
          rotor_drag_coeff = {:?}           # [N/(N m/s)] {k_src}\n\n",
         format!("{} (from the autopilot)", af.frame),
@@ -1197,5 +1223,56 @@ mod tests {
             Airframe::from_params(&p),
             Err(AirframeError::Missing("FRAME_CLASS"))
         );
+    }
+
+    /// The EKF's drag model, where set, replaces the base's whole drag model: SITL's
+    /// suggested coefficients for its 3 kg model (BCOEF 17.209 kg/m², MCOEF 0.209 /s) give
+    /// μ2 = m ρ / (2 BCOEF), k_rd = MCOEF / g and no other linear term; unset (all zero),
+    /// the base's model is kept.
+    #[test]
+    fn ekf_drag_model_replaces_the_base_drag() {
+        let load = |t: &str| Config::from_toml_str(t, "c.toml").unwrap();
+        let mut p = ap_hexa();
+        let text = starting_config(
+            &Airframe::from_params(&p).unwrap(),
+            &shipped(),
+            "base",
+            "tcpout:127.0.0.1:5760",
+            Some(3.0),
+        )
+        .unwrap();
+        let nominal = load(&text);
+        let d = |c: &Config| (c.drag.mu1, c.drag.mu2, c.drag.rotor_drag_coeff);
+        assert_eq!(d(&nominal), d(&shipped()));
+        p.set("EK3_DRAG_BCOEF_X", 17.209);
+        p.set("EK3_DRAG_BCOEF_Y", 17.209);
+        p.set("EK3_DRAG_MCOEF", 0.209);
+        let text = starting_config(
+            &Airframe::from_params(&p).unwrap(),
+            &shipped(),
+            "base",
+            "tcpout:127.0.0.1:5760",
+            Some(3.0),
+        )
+        .unwrap();
+        let cfg = load(&text);
+        let rho = shipped().vehicle.air_density;
+        assert_eq!(cfg.drag.mu1, 0.0);
+        assert!((cfg.drag.mu2 - 3.0 * rho / (2.0 * 17.209)).abs() < 1e-6);
+        assert!((cfg.drag.rotor_drag_coeff - 0.209 / shipped().vehicle.gravity).abs() < 1e-6);
+        // Momentum drag only: no bluff-body term either.
+        p.set("EK3_DRAG_BCOEF_X", 0.0);
+        p.set("EK3_DRAG_BCOEF_Y", 0.0);
+        let text = starting_config(
+            &Airframe::from_params(&p).unwrap(),
+            &shipped(),
+            "base",
+            "tcpout:127.0.0.1:5760",
+            Some(3.0),
+        )
+        .unwrap();
+        let cfg = load(&text);
+        assert_eq!((cfg.drag.mu1, cfg.drag.mu2), (0.0, 0.0));
+        assert!(cfg.drag.rotor_drag_coeff > 0.02);
     }
 }

@@ -38,9 +38,9 @@ use std::time::Duration;
 
 use hil::sitl::ardupilot::{self as ap, local_position};
 use hil::sitl::gcs::{Gcs, Heard};
-use hil::sitl::trajectory::Square;
+use hil::sitl::trajectory::{Circles, CirclesState, Square};
 use hil::sitl::whiskers::{ardupilot_wind_w, RouterOptions, RouterStats};
-use hil::sitl::{ArduPilotOptions, ArduPilotSitl};
+use hil::sitl::{ArduPilotOptions, ArduPilotSitl, ScratchDir};
 use mavlink::{Message, MessageData};
 use nalgebra::{Vector2, Vector3};
 use whiskerd::config::{Config, WhiskerSource};
@@ -89,9 +89,9 @@ fn root() -> PathBuf {
 
 /// SITL's own drag-fusion coefficients for its multicopter model (it prints them at
 /// start: "Suggested EK3_DRAG_BCOEF_* = 17.209, EK3_DRAG_MCOEF = 0.209").
-fn options(instance: u8) -> ArduPilotOptions {
+fn options(instance: u8, wind_spd: f64) -> ArduPilotOptions {
     ArduPilotOptions::hexa(instance, BOOT_SPEEDUP)
-        .param("SIM_WIND_SPD", WIND_SPD)
+        .param("SIM_WIND_SPD", wind_spd)
         .param("SIM_WIND_DIR", WIND_DIR)
         .param("SIM_WIND_T", 1.0)
         .param("SIM_WIND_TURB", 0.0)
@@ -106,7 +106,8 @@ struct Marks {
     daemon_start: f64,
     takeoff: f64,
     hover: (f64, f64),
-    square: (f64, f64),
+    /// The square (test flight) or the circles (identification flight).
+    moving: (f64, f64),
     landed: f64,
 }
 
@@ -121,19 +122,80 @@ struct Flight {
     wind_truth_w: Vector3<f64>,
     /// The whisker router's counters (flight with simulated whiskers).
     router: Option<RouterStats>,
+    /// The daemon's clock epoch (UNIX µs) and where it falls on the ground station's
+    /// clock [s].
+    epoch: (u64, f64),
 }
 
-/// Flies the test's flight; `whiskers`: with the whisker router between SITL and the
-/// daemon (`whisker_source = "mavlink"`), otherwise the daemon on SERIAL1 without
-/// whiskers (`assume_no_touch`).
-fn fly(sitl_dir: &std::path::Path, whiskers: bool) -> Flight {
-    let instance = if whiskers {
-        INSTANCE_WHISKERS
-    } else {
-        INSTANCE
-    };
-    let mut sitl = ArduPilotSitl::start(sitl_dir, options(instance)).expect("SITL start");
-    let rec_dir = sitl.dir().join("rec");
+impl Flight {
+    /// A daemon time stamp (UNIX µs) on the ground station's clock [s].
+    fn to_gcs(&self, unix_us: u64) -> f64 {
+        (unix_us as f64 - self.epoch.0 as f64) * 1e-6 + self.epoch.1
+    }
+
+    /// The estimates of a replay of this flight's recording with `cfg` (the daemon's
+    /// pipeline, as `whiskerd replay` runs it), on the ground station's clock.
+    fn replay(&self, cfg: &Config) -> Vec<(f64, Report)> {
+        let recs: Vec<_> = self.records.iter().map(|(_, r)| r.clone()).collect();
+        whiskerd::replay::run_records(cfg, &[], &recs)
+            .expect("replay")
+            .reports()
+            .into_iter()
+            .map(|r| (self.to_gcs(r.t_us), r))
+            .collect()
+    }
+}
+
+/// What a flight is: where, in what wind, with or without the whisker router, what it
+/// flies, and how the daemon's configuration is made once SITL is up.
+struct Spec<'a> {
+    instance: u8,
+    /// SIM_WIND_SPD [m/s] (from WIND_DIR).
+    wind_spd: f64,
+    /// With the whisker router between SITL and the daemon (`whisker_source =
+    /// "mavlink"`), otherwise the daemon on SERIAL1 without whiskers (`assume_no_touch`).
+    whiskers: bool,
+    plan: Plan,
+    /// The daemon's configuration, from the running SITL (the daemon's link settings are
+    /// set by [`fly`]).
+    config: &'a dyn Fn(&ArduPilotSitl) -> Config,
+    /// Where the daemon records (default: SITL's scratch directory).
+    record_dir: Option<PathBuf>,
+}
+
+/// What the pilot flies after the take-off and the hover.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Plan {
+    /// Two laps of [`SQUARE`] (the test flight).
+    Square,
+    /// [`id_circles`] (the identification flight of the integrator's guide).
+    Circles,
+}
+
+/// Circles at 1–5 m/s with a ±0.5 m heave, 12 s per speed, starting where the vehicle
+/// hovers: the drag identification flight of the integrator's guide.
+fn id_circles(hold: &Vector3<f64>) -> Circles {
+    let radius = 8.0;
+    Circles {
+        center_ne: hold.xy() - Vector2::new(radius, 0.0),
+        radius,
+        speeds: vec![1.0, 2.0, 3.0, 4.0, 5.0],
+        segment_s: 12.0,
+        accel: 1.0,
+        z: hold.z,
+        heave: (0.5, 4.0),
+    }
+}
+
+/// Flies `spec` (ground, take-off, hover, then the plan, landing) with the daemon running.
+fn fly(sitl_dir: &std::path::Path, spec: &Spec) -> Flight {
+    let whiskers = spec.whiskers;
+    let mut sitl = ArduPilotSitl::start(sitl_dir, options(spec.instance, spec.wind_spd))
+        .expect("SITL start");
+    let rec_dir = spec
+        .record_dir
+        .clone()
+        .unwrap_or_else(|| sitl.dir().join("rec"));
     let mut gcs = Gcs::connect(
         &format!("tcpout:127.0.0.1:{}", sitl.serial_port(0)),
         Duration::from_secs(20),
@@ -148,18 +210,19 @@ fn fly(sitl_dir: &std::path::Path, whiskers: bool) -> Flight {
     let spd = gcs.read_param("SIM_WIND_SPD").unwrap();
     let dir = gcs.read_param("SIM_WIND_DIR").unwrap();
     assert_eq!(gcs.read_param("SIM_WIND_T").unwrap(), 1.0);
-    assert_eq!((spd, dir), (WIND_SPD as f32, WIND_DIR as f32));
+    assert_eq!((spd, dir), (spec.wind_spd as f32, WIND_DIR as f32));
     let wind_truth_w = ardupilot_wind_w(f64::from(spd), f64::from(dir));
     // Real time from here on (see the module comment).
     assert_eq!(gcs.set_param("SIM_SPEEDUP", 1.0).unwrap(), 1.0);
 
-    let mut cfg = Config::load(root().join("config/hexarotor.toml")).unwrap();
+    let mut cfg = (spec.config)(&sitl);
     cfg.daemon.record_dir = Some(rec_dir);
     let stop_router = Arc::new(AtomicBool::new(false));
     let router = if whiskers {
         let port = hil::demo::free_udp_port().unwrap();
         cfg.daemon.autopilot = format!("udpin:127.0.0.1:{port}");
         cfg.daemon.whisker_source = WhiskerSource::Mavlink;
+        cfg.daemon.assume_no_touch = false;
         let opts = RouterOptions {
             autopilot: format!("tcpout:127.0.0.1:{}", sitl.serial_port(2)),
             daemon: format!("udpout:127.0.0.1:{port}"),
@@ -189,6 +252,7 @@ fn fly(sitl_dir: &std::path::Path, whiskers: bool) -> Flight {
         daemon_start: gcs.now(),
         ..Marks::default()
     };
+    let plan = spec.plan;
     let pilot = std::thread::spawn(move || {
         let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
             gcs.pump(Duration::from_secs_f64(GROUND_S));
@@ -202,13 +266,30 @@ fn fly(sitl_dir: &std::path::Path, whiskers: bool) -> Flight {
                 gcs.pump(Duration::from_millis(200));
             }
             marks.hover.1 = gcs.now();
-            let sq = Square {
-                start_ne: hold.xy(),
-                ..SQUARE
-            };
-            marks.square.0 = gcs.now();
-            ap::fly_square(&mut gcs, &sq, -ALT, LAPS, 0.0).unwrap();
-            marks.square.1 = gcs.now();
+            marks.moving.0 = gcs.now();
+            match plan {
+                Plan::Square => {
+                    let sq = Square {
+                        start_ne: hold.xy(),
+                        ..SQUARE
+                    };
+                    ap::fly_square(&mut gcs, &sq, -ALT, LAPS, 0.0).unwrap();
+                }
+                Plan::Circles => {
+                    let c = id_circles(&hold);
+                    let mut st = CirclesState::default();
+                    let dt = 0.1;
+                    let t0 = gcs.now();
+                    while c.step(&mut st, dt) {
+                        let (p, v) = c.target(&st);
+                        ap::position_target(&mut gcs, p, v);
+                        // On the circles' own clock: the next target when it is due.
+                        let due = t0 + st.t - gcs.now();
+                        gcs.pump(Duration::from_secs_f64(due.max(0.0)));
+                    }
+                }
+            }
+            marks.moving.1 = gcs.now();
             ap::land(&mut gcs, Duration::from_secs(40)).unwrap();
             marks.landed = gcs.now();
             gcs.pump(Duration::from_secs(2));
@@ -254,6 +335,148 @@ fn fly(sitl_dir: &std::path::Path, whiskers: bool) -> Flight {
         records,
         wind_truth_w,
         router,
+        epoch: (clock.epoch_unix_us(), offset_s),
+    }
+}
+
+/// The vehicle as the integrator's guide identifies it, in still air: the configuration
+/// from the autopilot (`whiskerd configure --from-autopilot`, SITL's own mass of 3.0 kg
+/// given as the user would weigh it), then `sysid thrust` and `sysid drag` (and, with the
+/// whisker router on, `sysid whiskers`) on one identification flight: a 30 s hover and
+/// circles at 1–5 m/s with heave.
+struct Identified {
+    /// Holds the configurations and the identification flight's recording.
+    _dir: ScratchDir,
+    /// From the autopilot alone.
+    from_autopilot: Config,
+    /// After the identification flight.
+    identified: Config,
+}
+
+/// SITL's multicopter model weighs 3.0 kg (its frame model's default mass).
+const SITL_MASS_KG: f64 = 3.0;
+/// The identification flight: `-I 7`, no wind.
+const INSTANCE_ID: u8 = 7;
+
+static IDENTIFIED: std::sync::OnceLock<Result<Identified, String>> = std::sync::OnceLock::new();
+
+/// The identified vehicle, flown once per test run (callers hold [`serial`]).
+fn identified(sitl_dir: &std::path::Path) -> &'static Identified {
+    let r = IDENTIFIED.get_or_init(|| {
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| identify(sitl_dir)))
+            .map_err(|p| {
+                p.downcast_ref::<String>()
+                    .cloned()
+                    .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+                    .unwrap_or_default()
+            })
+    });
+    match r {
+        Ok(i) => i,
+        Err(e) => panic!("the identification flight failed: {e}"),
+    }
+}
+
+fn identify(sitl_dir: &std::path::Path) -> Identified {
+    use whiskerd::sysid::command::{self as sysid, SysidKind, SysidOptions, SysidOutcome};
+    let dir = ScratchDir::new("whiskerd-sitl-identify").unwrap();
+    let from_ap_path = dir.path().join("from-autopilot.toml");
+    let shipped = Config::load(root().join("config/hexarotor.toml")).unwrap();
+    let configure = |sitl: &ArduPilotSitl| -> Config {
+        // `whiskerd configure --from-autopilot tcp:…:SERIAL1 --mass 3.0 --out FILE`.
+        let url = format!("tcpout:127.0.0.1:{}", sitl.serial_port(1));
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .unwrap();
+        let params = rt
+            .block_on(whiskerd::airframe::read_params(&url, Duration::from_secs(30)))
+            .expect("read the autopilot's parameters");
+        let af = whiskerd::airframe::Airframe::from_params(&params).expect("airframe");
+        let text = whiskerd::airframe::starting_config(
+            &af,
+            &shipped,
+            "config/hexarotor.toml",
+            &url,
+            Some(SITL_MASS_KG),
+        )
+        .expect("starting config");
+        std::fs::write(&from_ap_path, &text).unwrap();
+        eprintln!("configure --from-autopilot:\n{text}");
+        Config::load(&from_ap_path).unwrap()
+    };
+    let rec_dir = dir.path().join("rec");
+    let f = fly(
+        sitl_dir,
+        &Spec {
+            instance: INSTANCE_ID,
+            wind_spd: 0.0,
+            whiskers: false,
+            plan: Plan::Circles,
+            config: &configure,
+            record_dir: Some(rec_dir),
+        },
+    );
+    let m = f.marks;
+    eprintln!("identification flight: {m:?}, {} records", f.records.len());
+    let speeds = sim_speeds(&f.gcs, m.moving.0, m.moving.1);
+    let top = speeds.iter().copied().fold(0.0, f64::max);
+    eprintln!("identification circles: top ground speed {top:.2} m/s");
+    assert!(top > 4.5, "the circles did not reach 5 m/s: {top}");
+
+    let from_autopilot = Config::load(&from_ap_path).unwrap();
+    let files = f.summary.recording.clone();
+    // `whiskerd sysid thrust REC --config from-autopilot.toml --write-config thrust.toml`.
+    let thrust_path = dir.path().join("thrust.toml");
+    let (out, text) = sysid::run(
+        SysidKind::Thrust,
+        &from_autopilot,
+        &from_ap_path,
+        &[],
+        &files,
+        &SysidOptions {
+            write_config: Some(thrust_path.clone()),
+            ..Default::default()
+        },
+    )
+    .expect("sysid thrust");
+    eprintln!("sysid thrust:\n{text}");
+    let SysidOutcome::Thrust(t) = out else {
+        unreachable!()
+    };
+    // SITL's thrust is the configured curve's, scaled by the hover throttle it learns.
+    eprintln!("identified thrust scale {:.4}", t.scale());
+    // `whiskerd sysid drag REC --config thrust.toml --write-config identified.toml`.
+    let with_thrust = Config::load(&thrust_path).unwrap();
+    let id_path = dir.path().join("identified.toml");
+    let (_, text) = sysid::run(
+        SysidKind::Drag,
+        &with_thrust,
+        &thrust_path,
+        &[],
+        &files,
+        &SysidOptions {
+            write_config: Some(id_path.clone()),
+            ..Default::default()
+        },
+    )
+    .expect("sysid drag");
+    eprintln!("sysid drag:\n{text}");
+    let identified = Config::load(&id_path).unwrap();
+    eprintln!(
+        "identified: thrust scale {:.4}, mu1 {:.4}, mu2 {:.4}, rotor drag {:.5} (from the autopilot: mu1 {:.4}, mu2 {:.4}, rotor drag {:.5})",
+        identified.filter.thrust_scale.initial,
+        identified.drag.mu1,
+        identified.drag.mu2,
+        identified.drag.rotor_drag_coeff,
+        from_autopilot.drag.mu1,
+        from_autopilot.drag.mu2,
+        from_autopilot.drag.rotor_drag_coeff,
+    );
+    Identified {
+        _dir: dir,
+        from_autopilot,
+        identified,
     }
 }
 
@@ -283,7 +506,12 @@ fn ekf3_wind(gcs: &Gcs, t0: f64, t1: f64) -> Vec<Vector3<f64>> {
 
 /// whiskerd's FILTER_OK wind estimates in [t0, t1].
 fn whiskerd_wind(f: &Flight, t0: f64, t1: f64) -> Vec<Vector3<f64>> {
-    f.reports
+    wind_of(&f.reports, t0, t1)
+}
+
+/// The FILTER_OK wind estimates of `reports` in [t0, t1].
+fn wind_of(reports: &[(f64, Report)], t0: f64, t1: f64) -> Vec<Vector3<f64>> {
+    reports
         .iter()
         .filter(|(t, r)| *t >= t0 && *t <= t1 && r.is_ok())
         .map(|(_, r)| r.estimate.v_wind_w.mean)
@@ -343,7 +571,19 @@ fn ardupilot_sitl_hexa_no_whiskers() {
         return;
     };
     let _one = serial();
-    let f = fly(&sitl_dir, false);
+    let id = identified(&sitl_dir);
+    let cfg = id.identified.clone();
+    let f = fly(
+        &sitl_dir,
+        &Spec {
+            instance: INSTANCE,
+            wind_spd: WIND_SPD,
+            whiskers: false,
+            plan: Plan::Square,
+            config: &|_| cfg.clone(),
+            record_dir: None,
+        },
+    );
     // Every number is printed before any check fails.
     let mut failed: Vec<String> = Vec::new();
     let m = f.marks;
@@ -351,7 +591,7 @@ fn ardupilot_sitl_hexa_no_whiskers() {
 
     // The flight happened: a hover, then the square at 2 m/s (SIM_STATE truth).
     let hover_speed = median(sim_speeds(&f.gcs, m.hover.0 + SETTLE_S, m.hover.1));
-    let square_speed = median(sim_speeds(&f.gcs, m.square.0 + 3.0, m.square.1));
+    let square_speed = median(sim_speeds(&f.gcs, m.moving.0 + 3.0, m.moving.1));
     eprintln!("truth ground speed: hover {hover_speed:.2} m/s, square {square_speed:.2} m/s");
     check!(failed, hover_speed < 0.3, "hover {hover_speed}");
     check!(
@@ -452,7 +692,7 @@ fn ardupilot_sitl_hexa_no_whiskers() {
     let truth = f.wind_truth_w;
     let windows = [
         ("hover", m.hover.0 + SETTLE_S, m.hover.1),
-        ("square", m.square.0 + 3.0, m.square.1),
+        ("square", m.moving.0 + 3.0, m.moving.1),
     ];
     eprintln!("truth wind NED {:.2?} m/s", truth.as_slice());
     let mut res = Vec::new();
@@ -502,6 +742,31 @@ fn ardupilot_sitl_hexa_no_whiskers() {
         ground.len(),
         ground.iter().copied().fold(0.0, f64::max)
     );
+    // The same flight replayed with the configuration from the autopilot alone (no
+    // identification flight), and with the flight's own (identified) configuration.
+    let mut daemon_cfg = id.identified.clone();
+    daemon_cfg.daemon.whisker_source = WhiskerSource::None;
+    daemon_cfg.daemon.assume_no_touch = true;
+    let mut from_ap = id.from_autopilot.clone();
+    from_ap.daemon = daemon_cfg.daemon.clone();
+    let mut res_ap = Vec::new();
+    for (name, cfg, alone) in [
+        ("identified (replay)", &daemon_cfg, false),
+        ("from the autopilot (replay)", &from_ap, true),
+    ] {
+        let reports = f.replay(cfg);
+        for &(phase, t0, t1) in &windows {
+            let ours = wind_of(&reports, t0, t1);
+            let (e, n) = rmse_xy(&ours, &truth);
+            eprintln!(
+                "{phase:>6}: whiskerd {name}: horizontal wind RMSE {e:.3} m/s (n {n}, mean {:.2?})",
+                mean3(&ours).as_slice()
+            );
+            if alone {
+                res_ap.push(e);
+            }
+        }
+    }
     let [(ekf_hover, ours_hover), (ekf_square, ours_square)] = res[..] else {
         unreachable!()
     };
@@ -528,7 +793,19 @@ fn ardupilot_sitl_hexa_with_simulated_whiskers() {
         return;
     };
     let _one = serial();
-    let f = fly(&sitl_dir, true);
+    let id = identified(&sitl_dir);
+    let cfg = id.identified.clone();
+    let f = fly(
+        &sitl_dir,
+        &Spec {
+            instance: INSTANCE_WHISKERS,
+            wind_spd: WIND_SPD,
+            whiskers: true,
+            plan: Plan::Square,
+            config: &|_| cfg.clone(),
+            record_dir: None,
+        },
+    );
     let mut failed: Vec<String> = Vec::new();
     let m = f.marks;
     eprintln!("phases (s on the ground station's clock): {m:?}");
@@ -564,7 +841,7 @@ fn ardupilot_sitl_hexa_with_simulated_whiskers() {
     let truth = f.wind_truth_w;
     let windows = [
         ("hover", m.hover.0 + SETTLE_S, m.hover.1),
-        ("square", m.square.0 + 3.0, m.square.1),
+        ("square", m.moving.0 + 3.0, m.moving.1),
     ];
     let mut res = Vec::new();
     for &(name, t0, t1) in &windows {

@@ -8,7 +8,7 @@
 //!   with its arrival time, sets parameters and message intervals, and sends commands.
 //! - [`ardupilot`]: the ArduCopter flight sequence (GUIDED, arm, take-off, position
 //!   targets, land).
-//! - [`trajectory`]: a square flown at constant speed as moving position targets.
+//! - [`trajectory`]: a square, and circles with heave, as moving position targets.
 //! - [`whiskers`]: a router between the autopilot and the daemon that adds WHISKER_RAW
 //!   from the `hil` whisker physics on the simulator's own truth.
 
