@@ -830,7 +830,9 @@ pub fn starting_config(
     // terms are zero, not the base's: the base's μ1 on top of the momentum drag would
     // count the linear drag twice.
     let rho = base.vehicle.air_density;
-    let ekf = af.drag.filter(|d| d.bcoef_x > 0.0 || d.bcoef_y > 0.0 || d.mcoef > 0.0);
+    let ekf = af
+        .drag
+        .filter(|d| d.bcoef_x > 0.0 || d.bcoef_y > 0.0 || d.mcoef > 0.0);
     let ekf_name = if af.kind == Autopilot::ArduPilot {
         "EK3_DRAG_"
     } else {
@@ -878,6 +880,15 @@ pub fn starting_config(
     cfg.drag.mu1 = mu1;
     cfg.drag.mu2 = (mu2 * 1e6).round() / 1e6;
     cfg.drag.rotor_drag_coeff = (k_rd * 1e6).round() / 1e6;
+    // The EKF's ballistic coefficients act per body axis.
+    let (quadratic, quad_src) = match ekf {
+        Some(_) => (
+            crate::config::QuadraticDrag::BodyAxes,
+            format!("the form of the autopilot's EKF drag model ({ekf_name}BCOEF_X/Y)"),
+        ),
+        None => (base.drag.quadratic, format!("NOMINAL ({base_name})")),
+    };
+    cfg.drag.quadratic = quadratic;
     cfg.filter.thrust_scale.initial = 1.0;
     cfg.daemon.autopilot = autopilot_url.to_string();
 
@@ -907,7 +918,8 @@ pub fn starting_config(
          [drag]\n\
          mu1 = {:?}                        # [N/(m/s)] {mu1_src}\n\
          mu2 = {:?}                        # [N/(m/s)^2] {mu2_src}\n\
-         rotor_drag_coeff = {:?}           # [N/(N m/s)] {k_src}\n\n",
+         rotor_drag_coeff = {:?}           # [N/(N m/s)] {k_src}\n\
+         quadratic = {:?}          # {quad_src}\n\n",
         format!("{} (from the autopilot)", af.frame),
         cfg.vehicle.mass,
         cfg.vehicle.inertia,
@@ -916,6 +928,10 @@ pub fn starting_config(
         cfg.drag.mu1,
         cfg.drag.mu2,
         cfg.drag.rotor_drag_coeff,
+        match cfg.drag.quadratic {
+            crate::config::QuadraticDrag::Isotropic => "isotropic",
+            crate::config::QuadraticDrag::BodyAxes => "body_axes",
+        },
     );
     text.push_str("# Rotors in the autopilot's motor order.\n");
     text.push_str(&rotor_text);
@@ -1260,6 +1276,12 @@ mod tests {
         assert_eq!(cfg.drag.mu1, 0.0);
         assert!((cfg.drag.mu2 - 3.0 * rho / (2.0 * 17.209)).abs() < 1e-6);
         assert!((cfg.drag.rotor_drag_coeff - 0.209 / shipped().vehicle.gravity).abs() < 1e-6);
+        // In the EKF's form: per body axis (the base's is the paper's isotropic form).
+        assert_eq!(
+            nominal.drag.quadratic,
+            crate::config::QuadraticDrag::Isotropic
+        );
+        assert_eq!(cfg.drag.quadratic, crate::config::QuadraticDrag::BodyAxes);
         // Momentum drag only: no bluff-body term either.
         p.set("EK3_DRAG_BCOEF_X", 0.0);
         p.set("EK3_DRAG_BCOEF_Y", 0.0);

@@ -110,6 +110,23 @@ pub struct DragConfig {
     /// ([`crate::model::rotor_drag_w`]). 0 gives the paper's isotropic-only model.
     #[serde(default)]
     pub rotor_drag_coeff: f64,
+    /// The form of the μ2 term ([`QuadraticDrag`]); default the paper's isotropic form.
+    #[serde(default)]
+    pub quadratic: QuadraticDrag,
+}
+
+/// The form of the quadratic (bluff-body) drag term.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum QuadraticDrag {
+    /// Along the relative airflow, `μ2 |v_inf| v_inf` (`eq:drag_force`): a body whose
+    /// frontal area is the same from every direction.
+    #[default]
+    Isotropic,
+    /// Per body axis, `μ2 (v_x |v_x|, v_y |v_y|, v_z |v_z|)` of the body-frame airflow: the
+    /// form of ArduPilot's EKF3 and PX4's ekf2 ballistic-coefficient drag models (and of
+    /// ArduPilot's SITL airframe), a box-like body whose drag force leans towards its axes.
+    BodyAxes,
 }
 
 /// Spin direction of a rotor seen from above.

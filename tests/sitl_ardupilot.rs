@@ -190,8 +190,8 @@ fn id_circles(hold: &Vector3<f64>) -> Circles {
 /// Flies `spec` (ground, take-off, hover, then the plan, landing) with the daemon running.
 fn fly(sitl_dir: &std::path::Path, spec: &Spec) -> Flight {
     let whiskers = spec.whiskers;
-    let mut sitl = ArduPilotSitl::start(sitl_dir, options(spec.instance, spec.wind_spd))
-        .expect("SITL start");
+    let mut sitl =
+        ArduPilotSitl::start(sitl_dir, options(spec.instance, spec.wind_spd)).expect("SITL start");
     let rec_dir = spec
         .record_dir
         .clone()
@@ -363,13 +363,12 @@ static IDENTIFIED: std::sync::OnceLock<Result<Identified, String>> = std::sync::
 /// The identified vehicle, flown once per test run (callers hold [`serial`]).
 fn identified(sitl_dir: &std::path::Path) -> &'static Identified {
     let r = IDENTIFIED.get_or_init(|| {
-        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| identify(sitl_dir)))
-            .map_err(|p| {
-                p.downcast_ref::<String>()
-                    .cloned()
-                    .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
-                    .unwrap_or_default()
-            })
+        std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| identify(sitl_dir))).map_err(|p| {
+            p.downcast_ref::<String>()
+                .cloned()
+                .or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string()))
+                .unwrap_or_default()
+        })
     });
     match r {
         Ok(i) => i,
@@ -390,7 +389,10 @@ fn identify(sitl_dir: &std::path::Path) -> Identified {
             .build()
             .unwrap();
         let params = rt
-            .block_on(whiskerd::airframe::read_params(&url, Duration::from_secs(30)))
+            .block_on(whiskerd::airframe::read_params(
+                &url,
+                Duration::from_secs(30),
+            ))
             .expect("read the autopilot's parameters");
         let af = whiskerd::airframe::Airframe::from_params(&params).expect("airframe");
         let text = whiskerd::airframe::starting_config(

@@ -116,8 +116,11 @@ fn sysid_commands_recover_the_simulated_truth_from_a_recording() {
     let SysidOutcome::Drag(d) = out else {
         panic!("wrong outcome")
     };
-    assert!(d.prefers_rotor_drag, "the truth has rotor drag");
-    let r = d.with_rotor.as_ref().unwrap();
+    assert!(
+        d.quadratic == whiskerd::config::QuadraticDrag::Isotropic && d.prefers_rotor_drag(),
+        "the truth has rotor drag"
+    );
+    let r = d.isotropic.with_rotor.as_ref().unwrap();
     assert!(rel(r.beta[0], MU1) < 0.05, "mu1 {} vs {MU1}", r.beta[0]);
     assert!(rel(r.beta[1], MU2) < 0.05, "mu2 {} vs {MU2}", r.beta[1]);
     assert!(rel(r.beta[2], K_RD) < 0.15, "k {} vs {K_RD}", r.beta[2]);

@@ -164,8 +164,11 @@ fn drag_whiskers_and_thrust_recover_the_simulated_truth() {
     eprintln!("worst c error {:.1} %", 100.0 * worst_c);
     // Rotor drag ≈ k·m·g·|v| is nearly collinear with μ1|v| on circles: the joint fit is
     // biased (measured: μ1 +8.5 %, μ2 +10 %, k −21 %); the 5 %/10 % are not met yet.
-    let r = d.with_rotor.as_ref().unwrap();
-    assert!(d.prefers_rotor_drag, "the data contain rotor drag");
+    let r = d.isotropic.with_rotor.as_ref().unwrap();
+    assert!(
+        d.quadratic == whiskerd::config::QuadraticDrag::Isotropic && d.prefers_rotor_drag(),
+        "the data contain rotor drag"
+    );
     assert!(rel(r.beta[0], MU1) < 0.12, "mu1 {} vs {MU1}", r.beta[0]);
     assert!(rel(r.beta[1], MU2) < 0.12, "mu2 {} vs {MU2}", r.beta[1]);
     assert!(rel(r.beta[2], K_RD) < 0.25, "k {} vs {K_RD}", r.beta[2]);

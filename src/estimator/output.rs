@@ -89,7 +89,7 @@ impl WindForceFilter {
                     let p9f = sub_covariance::<9>(p, blocks, &[]);
                     let m9f = m10.fixed_rows::<9>(0).into_owned();
                     unscented_transform(&m9f, &p9f, &self.weights9, |s| {
-                        let fd = drag.total_force_w(&v3(s, 2), &v3(s, 0), &z_b_w, thrust);
+                        let fd = drag.total_force_w(&v3(s, 2), &v3(s, 0), &q, &z_b_w, thrust);
                         forces6(fd, v3(s, 1))
                     })
                     .map(|r| (r.mean, r.cov))
@@ -98,7 +98,8 @@ impl WindForceFilter {
                     let p10 = sub_covariance::<10>(p, blocks, &[idx::WIND_FALLOFF]);
                     unscented_transform(&m10, &p10, &self.weights10, |s| {
                         let (wind, v) = (v3(s, 2), v3(s, 0));
-                        let fd = drag.total_force_in_falloff_w(&wind, &v, &z_b_w, thrust, s[9], sp);
+                        let fd =
+                            drag.total_force_in_falloff_w(&wind, &v, &q, &z_b_w, thrust, s[9], sp);
                         forces6(fd, v3(s, 1))
                     })
                     .map(|r| (r.mean, r.cov))

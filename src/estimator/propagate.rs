@@ -44,6 +44,8 @@ pub struct ProcessModel {
 pub struct RotationStep {
     /// Body z axis in the world at the four RK4 stages (thrust direction is −z).
     pub z_w: [Vector3<f64>; 4],
+    /// Attitude at the four RK4 stages (for drag per body axis).
+    pub q_w: [UnitQuaternion<f64>; 4],
     /// Attitude at the end of the step.
     pub q_end: UnitQuaternion<f64>,
     /// Angular rate at the end of the step.
@@ -95,6 +97,7 @@ impl ProcessModel {
         let z_mid = body_z(&q_mid);
         RotationStep {
             z_w: [body_z(q0), z_mid, z_mid, body_z(&q_end)],
+            q_w: [*q0, q_mid, q_mid, q_end],
             q_end,
             omega_end: w_end,
         }
@@ -131,13 +134,13 @@ impl ProcessModel {
         // Everything but the drag is known at each stage.
         let base = |k: usize| (x.f_touch_w - rot.z_w[k] * f_cmd) * inv_m + g;
         let acc = |k: usize, v: &Vector3<f64>| {
-            let z = &rot.z_w[k];
+            let (z, q) = (&rot.z_w[k], &rot.q_w[k]);
             let drag = match &self.spread {
-                None => self.drag.total_force_w(&x.v_wind_w, v, z, f_cmd),
+                None => self.drag.total_force_w(&x.v_wind_w, v, q, z, f_cmd),
                 Some(sp) => {
                     let fall = x.wind_falloff;
                     self.drag
-                        .total_force_in_falloff_w(&x.v_wind_w, v, z, f_cmd, fall, sp)
+                        .total_force_in_falloff_w(&x.v_wind_w, v, q, z, f_cmd, fall, sp)
                 }
             };
             base(k) + drag * inv_m
@@ -300,6 +303,7 @@ mod tests {
             mu1: 0.0,
             mu2: 0.0,
             k_rd: 0.0,
+            quadratic: crate::config::QuadraticDrag::Isotropic,
         };
         let y = m.propagate(&State::default(), &ControlInput::default(), 50_000);
         // RK4 is exact for polynomial motion: p = ½ g t², v = g t.

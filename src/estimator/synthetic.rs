@@ -296,6 +296,7 @@ impl SyntheticRun {
             f_drag_w: self.drag.total_force_w(
                 &self.x.v_wind_w,
                 &self.x.v_w,
+                &self.x.q_wb,
                 &(self.x.q_wb * Vector3::z()),
                 self.u.f_cmd * self.x.thrust_scale,
             ),

@@ -2,7 +2,7 @@
 //! `eq:rel_airflow_in_body`, `eq:rel_airflow_whisker_in_whisker_frame`, and, beyond the
 //! paper (issue 7), the rotor (momentum) drag of [`rotor_drag_w`].
 
-use crate::config::Config;
+use crate::config::{Config, QuadraticDrag};
 use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 
 /// Relative airflow at the centre of mass in the world frame, `eq:relative_airflow`:
@@ -32,6 +32,25 @@ pub fn relative_airflow_b(
 #[inline]
 pub fn drag_force_w(v_inf: &Vector3<f64>, mu1: f64, mu2: f64) -> Vector3<f64> {
     v_inf * (mu1 + mu2 * v_inf.norm())
+}
+
+/// Drag with the quadratic term per body axis (the ballistic-coefficient form of ArduPilot's
+/// EKF3 and PX4's ekf2, a variant of `eq:drag_force`):
+/// `f_drag = μ1 v_inf + R (μ2 (v_x |v_x|, v_y |v_y|, v_z |v_z|))`, with
+/// `(v_x, v_y, v_z) = Rᵀ v_inf` the airflow in body FRD and `R` the rotation `q_wb`. Along a
+/// body axis it is [`drag_force_w`]; between the axes its quadratic part is smaller and
+/// leans towards the nearer axis (at 45° in the rotor plane, 1/√2 of the isotropic force,
+/// along the airflow). The result is in the frame of `v_inf` (the world).
+#[inline]
+pub fn drag_force_body_axes_w(
+    v_inf_w: &Vector3<f64>,
+    q_wb: &UnitQuaternion<f64>,
+    mu1: f64,
+    mu2: f64,
+) -> Vector3<f64> {
+    let v_b = q_wb.inverse_transform_vector(v_inf_w);
+    let quad_b = v_b.component_mul(&v_b.abs()) * mu2;
+    v_inf_w * mu1 + q_wb.transform_vector(&quad_b)
 }
 
 /// Rotor (momentum) drag in the frame of its inputs (issue 7; PX4's MCOEF), the term that
@@ -68,6 +87,8 @@ pub struct DragModel {
     pub mu2: f64,
     /// Rotor-drag coefficient k_rd \[N/(N·m/s)\] (issue 7); 0 = the paper's model.
     pub k_rd: f64,
+    /// The form of the μ2 term.
+    pub quadratic: QuadraticDrag,
 }
 
 impl DragModel {
@@ -77,22 +98,39 @@ impl DragModel {
             mu1: cfg.drag.mu1,
             mu2: cfg.drag.mu2,
             k_rd: cfg.drag.rotor_drag_coeff,
+            quadratic: cfg.drag.quadratic,
         }
     }
 
-    /// Total aerodynamic force in the world frame: `eq:drag_force` with
-    /// `eq:relative_airflow` plus the rotor drag [`rotor_drag_w`] for the body z axis
-    /// `z_b_w` (in NED) and the total thrust `thrust` \[N\].
+    /// The μ1 and μ2 terms of the drag for the relative airflow `v_inf` (world) at attitude
+    /// `q_wb` ([`drag_force_w`] or [`drag_force_body_axes_w`]).
+    #[inline]
+    pub fn airframe_force_w(
+        &self,
+        v_inf: &Vector3<f64>,
+        q_wb: &UnitQuaternion<f64>,
+    ) -> Vector3<f64> {
+        match self.quadratic {
+            QuadraticDrag::Isotropic => drag_force_w(v_inf, self.mu1, self.mu2),
+            QuadraticDrag::BodyAxes => drag_force_body_axes_w(v_inf, q_wb, self.mu1, self.mu2),
+        }
+    }
+
+    /// Total aerodynamic force in the world frame: `eq:drag_force` (in the form
+    /// [`Self::quadratic`]) with `eq:relative_airflow` plus the rotor drag [`rotor_drag_w`]
+    /// for the attitude `q_wb`, its body z axis `z_b_w` (in NED, given: the callers have it)
+    /// and the total thrust `thrust` \[N\].
     #[inline]
     pub fn total_force_w(
         &self,
         v_wind_w: &Vector3<f64>,
         v_w: &Vector3<f64>,
+        q_wb: &UnitQuaternion<f64>,
         z_b_w: &Vector3<f64>,
         thrust: f64,
     ) -> Vector3<f64> {
         let v_inf = relative_airflow_w(v_wind_w, v_w);
-        let f = drag_force_w(&v_inf, self.mu1, self.mu2);
+        let f = self.airframe_force_w(&v_inf, q_wb);
         if self.k_rd == 0.0 {
             f
         } else {
@@ -100,11 +138,16 @@ impl DragModel {
         }
     }
 
-    /// Isotropic drag force in the world frame from wind and vehicle velocity
-    /// (`eq:drag_force` with `eq:relative_airflow`), without the rotor drag.
+    /// Drag force in the world frame from wind and vehicle velocity (`eq:drag_force` with
+    /// `eq:relative_airflow`), without the rotor drag.
     #[inline]
-    pub fn force_w(&self, v_wind_w: &Vector3<f64>, v_w: &Vector3<f64>) -> Vector3<f64> {
-        drag_force_w(&relative_airflow_w(v_wind_w, v_w), self.mu1, self.mu2)
+    pub fn force_w(
+        &self,
+        v_wind_w: &Vector3<f64>,
+        v_w: &Vector3<f64>,
+        q_wb: &UnitQuaternion<f64>,
+    ) -> Vector3<f64> {
+        self.airframe_force_w(&relative_airflow_w(v_wind_w, v_w), q_wb)
     }
 }
 
@@ -209,6 +252,7 @@ impl DragModel {
         &self,
         v_wind_w: &Vector3<f64>,
         v_w: &Vector3<f64>,
+        q_wb: &UnitQuaternion<f64>,
         z_b_w: &Vector3<f64>,
         thrust: f64,
         k: f64,
@@ -216,13 +260,13 @@ impl DragModel {
     ) -> Vector3<f64> {
         let speed_sq = v_wind_w.norm_squared();
         if k == 0.0 || speed_sq == 0.0 {
-            return self.total_force_w(v_wind_w, v_w, z_b_w, thrust);
+            return self.total_force_w(v_wind_w, v_w, q_wb, z_b_w, thrust);
         }
         // (ŵ · z)², without the square root of |v_wind|.
         let c2 = z_b_w.dot(v_wind_w).powi(2) / speed_sq;
         let scale = |m| (1.0 - k * AirframeSpread::across_c2(m, c2)).max(0.0);
         let v_inf_iso = v_wind_w * scale(spread.iso) - v_w;
-        let f = drag_force_w(&v_inf_iso, self.mu1, self.mu2);
+        let f = self.airframe_force_w(&v_inf_iso, q_wb);
         if self.k_rd == 0.0 {
             f
         } else {
@@ -269,8 +313,10 @@ mod tests {
             mu1,
             mu2,
             k_rd: 0.0,
+            quadratic: QuadraticDrag::Isotropic,
         };
-        let f = dm.force_w(&Vector3::new(3.0, 0.0, 0.0), &Vector3::zeros());
+        let q = UnitQuaternion::identity();
+        let f = dm.force_w(&Vector3::new(3.0, 0.0, 0.0), &Vector3::zeros(), &q);
         assert!((f - Vector3::new(1.23, 0.0, 0.0)).norm() < 1e-12);
     }
 
@@ -299,13 +345,74 @@ mod tests {
             mu1: 0.2,
             mu2: 0.07,
             k_rd: 0.01,
+            quadratic: QuadraticDrag::Isotropic,
         };
-        let tot = dm.total_force_w(&Vector3::new(3.6, 0.0, 0.0), &Vector3::zeros(), &z, 12.85);
+        let q = UnitQuaternion::identity();
+        let tot = dm.total_force_w(
+            &Vector3::new(3.6, 0.0, 0.0),
+            &Vector3::zeros(),
+            &q,
+            &z,
+            12.85,
+        );
         let iso = 0.2 * 3.6 + 0.07 * 3.6 * 3.6;
         assert!((tot.x - iso - 0.01 * 12.85 * 3.6).abs() < 1e-12, "{tot}");
         let dm0 = DragModel { k_rd: 0.0, ..dm };
-        let t0 = dm0.total_force_w(&Vector3::new(3.6, 0.0, 0.0), &Vector3::zeros(), &z, 12.85);
+        let t0 = dm0.total_force_w(
+            &Vector3::new(3.6, 0.0, 0.0),
+            &Vector3::zeros(),
+            &q,
+            &z,
+            12.85,
+        );
         assert!((t0.x - iso).abs() < 1e-12);
+    }
+
+    #[test]
+    fn body_axes_drag_leans_towards_the_axes() {
+        let (mu1, mu2) = (0.2, 0.07);
+        let q = UnitQuaternion::identity();
+        // Along a body axis: the isotropic drag.
+        let v = Vector3::new(-3.0, 0.0, 0.0);
+        assert!(
+            (drag_force_body_axes_w(&v, &q, mu1, mu2) - drag_force_w(&v, mu1, mu2)).norm() < 1e-12
+        );
+        // At 45° in the rotor plane: along the airflow, quadratic part 1/√2 of the
+        // isotropic one.
+        let v = Vector3::new(2.0, 2.0, 0.0);
+        let f = drag_force_body_axes_w(&v, &q, mu1, mu2);
+        let n = v.norm();
+        let expect = v * mu1 + v / n * (mu2 * n * n / std::f64::consts::SQRT_2);
+        assert!((f - expect).norm() < 1e-12, "{f} vs {expect}");
+        // At 30° from the nose (a 4 m/s airflow): the quadratic part points at
+        // atan(tan² 30°) = 18.4°, 11.6° towards the nose.
+        let v = Vector3::new(
+            4.0 * 30f64.to_radians().cos(),
+            4.0 * 30f64.to_radians().sin(),
+            0.0,
+        );
+        let f = drag_force_body_axes_w(&v, &q, 0.0, mu2);
+        assert!((f.y.atan2(f.x).to_degrees() - 18.435).abs() < 1e-3, "{f}");
+        // The same airflow in the body of a vehicle yawed 90° (nose east): the world
+        // airflow towards the east is along the body x axis, the isotropic drag again.
+        let q90 = UnitQuaternion::from_euler_angles(0.0, 0.0, std::f64::consts::FRAC_PI_2);
+        let v = Vector3::new(0.0, 3.0, 0.0);
+        assert!(
+            (drag_force_body_axes_w(&v, &q90, mu1, mu2) - drag_force_w(&v, mu1, mu2)).norm()
+                < 1e-12
+        );
+        // The model's form selects it.
+        let dm = DragModel {
+            mu1,
+            mu2,
+            k_rd: 0.0,
+            quadratic: QuadraticDrag::BodyAxes,
+        };
+        let v = Vector3::new(2.0, 2.0, 0.0);
+        assert_eq!(
+            dm.force_w(&v, &Vector3::zeros(), &q),
+            drag_force_body_axes_w(&v, &q, mu1, mu2)
+        );
     }
 
     #[test]
@@ -378,21 +485,23 @@ mod tests {
             mu1: 0.2,
             mu2: 0.07,
             k_rd: 0.0,
+            quadratic: QuadraticDrag::Isotropic,
         };
         let (wind, v0, zz) = (Vector3::new(3.6, 0.0, 0.0), Vector3::zeros(), Vector3::z());
+        let q = UnitQuaternion::identity();
         assert_eq!(
-            dm.total_force_in_falloff_w(&wind, &v0, &zz, 12.0, 0.0, &sp),
-            dm.total_force_w(&wind, &v0, &zz, 12.0)
+            dm.total_force_in_falloff_w(&wind, &v0, &q, &zz, 12.0, 0.0, &sp),
+            dm.total_force_w(&wind, &v0, &q, &zz, 12.0)
         );
-        let f = dm.total_force_in_falloff_w(&wind, &v0, &zz, 12.0, 1.5, &sp);
+        let f = dm.total_force_in_falloff_w(&wind, &v0, &q, &zz, 12.0, 1.5, &sp);
         let v_eff = 3.6 * (1.0 - 1.5 * 0.5 * 0.0625 / 2.0 * (1.0 + 0.0) - 1.5 * 0.5 * 0.0009);
         let expect = drag_force_w(&Vector3::new(v_eff, 0.0, 0.0), 0.2, 0.07);
         assert!((f - expect).norm() < 1e-12, "{f} vs {expect}");
         // The vehicle's own motion is not scaled: in still air the fall-off does nothing.
         let v = Vector3::new(-2.0, 1.0, 0.0);
         assert_eq!(
-            dm.total_force_in_falloff_w(&Vector3::zeros(), &v, &zz, 12.0, 1.5, &sp),
-            dm.total_force_w(&Vector3::zeros(), &v, &zz, 12.0)
+            dm.total_force_in_falloff_w(&Vector3::zeros(), &v, &q, &zz, 12.0, 1.5, &sp),
+            dm.total_force_w(&Vector3::zeros(), &v, &q, &zz, 12.0)
         );
     }
 

@@ -78,10 +78,8 @@ pub fn run(
             let d = drag::identify(&flights, cfg, &drag::DragOptions::default())?;
             let _ = write!(text, "{d}");
             update.drag = Some(d.mu());
-            update.rotor_drag = Some(match (&d.with_rotor, d.prefers_rotor_drag) {
-                (Some(r), true) => r.beta[2].max(0.0),
-                _ => 0.0,
-            });
+            update.rotor_drag = Some(d.rotor_drag());
+            update.quadratic_drag = Some(d.quadratic);
             SysidOutcome::Drag(d)
         }
         SysidKind::Thrust => {

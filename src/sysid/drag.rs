@@ -12,12 +12,18 @@
 //!
 //! - isotropic (`eq:drag_force`): `f_drag = μ1 |v| + μ2 |v|²`;
 //! - isotropic + rotor drag: the in-plane force `k · f_thrust · v_xy_b` (PX4's MCOEF is
-//!   `k · f_thrust`) adds `k · f_thrust · |v_xy_b|² / |v|` along `e_v`.
+//!   `k · f_thrust`) adds `k · f_thrust · |v_xy_b|² / |v|` along `e_v`;
+//! - the same two with the quadratic term per body axis (the ballistic-coefficient form of
+//!   ArduPilot's EKF3 and PX4's ekf2, [`crate::model::aero::drag_force_body_axes_w`]):
+//!   `μ2 (v_x|v_x|, v_y|v_y|, v_z|v_z|)` adds `μ2 Σ|v_i|³ / |v|` along `e_v`. Circles flown
+//!   at a constant heading sweep the airflow through every body direction, which tells the
+//!   two forms apart (at 45° between the axes the per-axis form is 1/√2 of the isotropic).
 //!
-//! The report says which model the data prefers (AIC, adjusted R², partial F-test).
+//! The report says which model the data prefers: the rotor term by a partial F-test and
+//! AIC within each form, the form by AIC (both forms have the same number of parameters).
 
 use super::{least_squares, segment_mask, Flight, LsFit, SysidError};
-use crate::config::Config;
+use crate::config::{Config, QuadraticDrag};
 use nalgebra::{DMatrix, DVector, Vector3};
 use std::fmt;
 
@@ -91,18 +97,74 @@ impl fmt::Display for DragWarning {
     }
 }
 
-/// Result of `sysid drag`.
+/// The fits of one form of the quadratic term.
 #[derive(Debug, Clone)]
-pub struct DragResult {
-    /// Isotropic-only fit: β = [μ1, μ2].
-    pub isotropic: LsFit,
-    /// Isotropic + rotor drag: β = [μ1, μ2, k]; `None` if singular.
+pub struct FormFits {
+    /// Without rotor drag: β = [μ1, μ2].
+    pub without_rotor: LsFit,
+    /// With rotor drag: β = [μ1, μ2, k]; `None` if singular.
     pub with_rotor: Option<LsFit>,
     /// Partial F statistic of adding the rotor-drag term.
     pub f_statistic: f64,
     /// True when the data prefer the rotor-drag model (F above the 1 % critical value and
     /// lower AIC).
     pub prefers_rotor_drag: bool,
+}
+
+impl FormFits {
+    /// The preferred fit of this form.
+    pub fn best(&self) -> &LsFit {
+        match (&self.with_rotor, self.prefers_rotor_drag) {
+            (Some(r), true) => r,
+            _ => &self.without_rotor,
+        }
+    }
+
+    fn fit(
+        obs: &[Obs],
+        quad: impl Fn(&Obs) -> f64,
+        name: [&'static str; 2],
+    ) -> Result<Self, SysidError> {
+        let n = obs.len();
+        let y = DVector::from_iterator(n, obs.iter().map(|o| o.drag));
+        let x2 = DMatrix::from_fn(
+            n,
+            2,
+            |i, j| if j == 0 { obs[i].speed } else { quad(&obs[i]) },
+        );
+        let without_rotor = least_squares(name[0], &x2, &y)?;
+        let x3 = DMatrix::from_fn(n, 3, |i, j| match j {
+            0 => obs[i].speed,
+            1 => quad(&obs[i]),
+            _ => obs[i].rotor_reg,
+        });
+        let with_rotor = least_squares(name[1], &x3, &y).ok();
+        let f_statistic = with_rotor
+            .as_ref()
+            .map(|r| (without_rotor.sse - r.sse) / (r.sse / (n - 3) as f64))
+            .unwrap_or(0.0);
+        // F(1, n−3) 1 % critical value ≈ 6.63 for large n.
+        let prefers_rotor_drag = with_rotor
+            .as_ref()
+            .is_some_and(|r| f_statistic > 6.63 && r.aic < without_rotor.aic);
+        Ok(Self {
+            without_rotor,
+            with_rotor,
+            f_statistic,
+            prefers_rotor_drag,
+        })
+    }
+}
+
+/// Result of `sysid drag`.
+#[derive(Debug, Clone)]
+pub struct DragResult {
+    /// The fits with the isotropic quadratic term (`eq:drag_force`).
+    pub isotropic: FormFits,
+    /// The fits with the quadratic term per body axis.
+    pub body_axes: FormFits,
+    /// The form the data prefer (lower AIC of the two forms' preferred fits).
+    pub quadratic: QuadraticDrag,
     /// Speed range covered [m/s].
     pub speed_range: (f64, f64),
     /// Mean thrust over the used samples [N] (PX4's MCOEF ≈ k × this).
@@ -112,46 +174,70 @@ pub struct DragResult {
 }
 
 impl DragResult {
+    /// The fits of the preferred form.
+    pub fn preferred(&self) -> &FormFits {
+        match self.quadratic {
+            QuadraticDrag::Isotropic => &self.isotropic,
+            QuadraticDrag::BodyAxes => &self.body_axes,
+        }
+    }
+
     /// μ1, μ2 of the preferred model.
     pub fn mu(&self) -> (f64, f64) {
-        let b = match (&self.with_rotor, self.prefers_rotor_drag) {
-            (Some(f), true) => &f.beta,
-            _ => &self.isotropic.beta,
-        };
+        let b = &self.preferred().best().beta;
         (b[0], b[1])
+    }
+
+    /// The rotor-drag coefficient k of the preferred model (0 without rotor drag; a
+    /// negative estimate, which is not physical, is written as 0).
+    pub fn rotor_drag(&self) -> f64 {
+        let b = &self.preferred().best().beta;
+        b.get(2).map_or(0.0, |k| k.max(0.0))
+    }
+
+    /// Whether the preferred model has rotor drag.
+    pub fn prefers_rotor_drag(&self) -> bool {
+        self.preferred().prefers_rotor_drag
     }
 }
 
 impl fmt::Display for DragResult {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        let i = &self.isotropic;
+        let i = &self.isotropic.without_rotor;
         writeln!(
             f,
             "drag identification: {} samples, speed {:.2}–{:.2} m/s, mean thrust {:.2} N",
             i.n, self.speed_range.0, self.speed_range.1, self.mean_thrust
         )?;
-        writeln!(
-            f,
-            "  isotropic           μ1 = {:.4} ± {:.4}  μ2 = {:.4} ± {:.4}            R² = {:.4}  R²adj = {:.4}  AIC = {:.1}",
-            i.beta[0], i.ci95(0), i.beta[1], i.ci95(1), i.r2, i.r2_adj, i.aic
-        )?;
-        if let Some(r) = &self.with_rotor {
+        for (label, form) in [
+            ("isotropic", &self.isotropic),
+            ("body axes", &self.body_axes),
+        ] {
+            let i = &form.without_rotor;
             writeln!(
                 f,
-                "  isotropic + rotor   μ1 = {:.4} ± {:.4}  μ2 = {:.4} ± {:.4}  k = {:.5} ± {:.5} s/m (MCOEF ≈ {:.3} /s)  R² = {:.4}  R²adj = {:.4}  AIC = {:.1}",
-                r.beta[0], r.ci95(0), r.beta[1], r.ci95(1), r.beta[2], r.ci95(2),
-                r.beta[2] * self.mean_thrust / 1.0, r.r2, r.r2_adj, r.aic
+                "  {label:<9}           μ1 = {:.4} ± {:.4}  μ2 = {:.4} ± {:.4}            R² = {:.4}  R²adj = {:.4}  AIC = {:.1}",
+                i.beta[0], i.ci95(0), i.beta[1], i.ci95(1), i.r2, i.r2_adj, i.aic
             )?;
+            if let Some(r) = &form.with_rotor {
+                writeln!(
+                    f,
+                    "  {label:<9} + rotor   μ1 = {:.4} ± {:.4}  μ2 = {:.4} ± {:.4}  k = {:.5} ± {:.5} s/m (MCOEF ≈ {:.3} /s)  R² = {:.4}  R²adj = {:.4}  AIC = {:.1}",
+                    r.beta[0], r.ci95(0), r.beta[1], r.ci95(1), r.beta[2], r.ci95(2),
+                    r.beta[2] * self.mean_thrust / 1.0, r.r2, r.r2_adj, r.aic
+                )?;
+            }
         }
+        let form = match self.quadratic {
+            QuadraticDrag::Isotropic => "isotropic",
+            QuadraticDrag::BodyAxes => "body-axes",
+        };
+        let p = self.preferred();
         writeln!(
             f,
-            "  F(rotor drag) = {:.1}: the data prefer the {} model (95 % CIs; samples decimated)",
-            self.f_statistic,
-            if self.prefers_rotor_drag {
-                "isotropic + rotor-drag"
-            } else {
-                "isotropic"
-            }
+            "  F(rotor drag) = {:.1}: the data prefer the {form}{} model (95 % CIs; samples decimated)",
+            p.f_statistic,
+            if p.prefers_rotor_drag { " + rotor-drag" } else { "" }
         )?;
         for w in &self.warnings {
             writeln!(f, "  WARNING: {w}")?;
@@ -165,13 +251,16 @@ impl fmt::Display for DragResult {
 struct Obs {
     speed: f64,
     drag: f64,
+    /// `Σ|v_b,i|³ / |v|`: the body-axes quadratic term along `e_v` per unit μ2.
+    axes_reg: f64,
     rotor_reg: f64,
     thrust: f64,
     course: f64,
     alt: f64,
 }
 
-/// The observations; with `beta` (μ1, μ2[, k]) of a previous fit, the thrust includes the
+/// The observations; with `beta` (μ1, μ2[, k]) of a previous fit in the form `form`, the
+/// thrust includes the
 /// vertical aerodynamic force that model predicts (the paper's formula neglects it; it
 /// matters when the flight has vertical speed, and for the vertical part of rotor drag on a
 /// tilted airframe).
@@ -179,7 +268,7 @@ fn observations(
     flights: &[Flight],
     cfg: &Config,
     opt: &DragOptions,
-    beta: Option<&[f64]>,
+    beta: Option<(&[f64], QuadraticDrag)>,
 ) -> Vec<Obs> {
     let m = cfg.vehicle.mass;
     let g = cfg.vehicle.gravity;
@@ -211,11 +300,16 @@ fn observations(
             let v_b = s.q_wb.inverse_transform_vector(&s.v_w);
             let speed = v_b.norm();
             let mut thrust = m * (g - az) / tilt;
-            if let Some(b) = beta {
+            if let Some((b, form)) = beta {
                 // Still air: the relative airflow is −v. Two fixed-point passes (the rotor
                 // drag depends on the thrust itself).
                 for _ in 0..2 {
-                    let f_iso_b = -v_b * (b[0] + b[1] * speed);
+                    let f_iso_b = match form {
+                        QuadraticDrag::Isotropic => -v_b * (b[0] + b[1] * speed),
+                        QuadraticDrag::BodyAxes => {
+                            -(v_b * b[0] + v_b.component_mul(&v_b.abs()) * b[1])
+                        }
+                    };
                     let k = b.get(2).copied().unwrap_or(0.0);
                     let f_rd_b = -Vector3::new(v_b.x, v_b.y, 0.0) * (k * thrust);
                     let f_aero_z_w = s.q_wb.transform_vector(&(f_iso_b + f_rd_b)).z;
@@ -229,6 +323,7 @@ fn observations(
             out.push(Obs {
                 speed,
                 drag: -f_aero_b.dot(&e_v),
+                axes_reg: v_b.abs().map(|c| c * c * c).sum() / speed,
                 rotor_reg: thrust * (v_b.x * v_b.x + v_b.y * v_b.y) / speed,
                 thrust,
                 course: s.v_w.y.atan2(s.v_w.x),
@@ -250,7 +345,7 @@ pub fn identify(
     // vertical aerodynamic force of the previous fit (converges in a few passes: the
     // correction is second order in the drag).
     let mut obs = observations(flights, cfg, opt, None);
-    let (mut iso, mut rot, mut f_statistic, mut prefers_rotor_drag);
+    let (mut iso, mut axes, mut quadratic);
     let mut pass = 0;
     loop {
         let n = obs.len();
@@ -261,38 +356,30 @@ pub fn identify(
                 need: 10,
             });
         }
-        let y = DVector::from_iterator(n, obs.iter().map(|o| o.drag));
-        let x2 = DMatrix::from_fn(n, 2, |i, j| {
-            if j == 0 {
-                obs[i].speed
-            } else {
-                obs[i].speed.powi(2)
-            }
-        });
-        iso = least_squares("drag (isotropic)", &x2, &y)?;
-        let x3 = DMatrix::from_fn(n, 3, |i, j| match j {
-            0 => obs[i].speed,
-            1 => obs[i].speed.powi(2),
-            _ => obs[i].rotor_reg,
-        });
-        rot = least_squares("drag (isotropic + rotor)", &x3, &y).ok();
-        f_statistic = rot
-            .as_ref()
-            .map(|r| (iso.sse - r.sse) / (r.sse / (n - 3) as f64))
-            .unwrap_or(0.0);
-        // F(1, n−3) 1 % critical value ≈ 6.63 for large n.
-        prefers_rotor_drag = rot
-            .as_ref()
-            .is_some_and(|r| f_statistic > 6.63 && r.aic < iso.aic);
+        iso = FormFits::fit(
+            &obs,
+            |o| o.speed * o.speed,
+            ["drag (isotropic)", "drag (isotropic + rotor)"],
+        )?;
+        axes = FormFits::fit(
+            &obs,
+            |o| o.axes_reg,
+            ["drag (body axes)", "drag (body axes + rotor)"],
+        )?;
+        quadratic = if axes.best().aic < iso.best().aic {
+            QuadraticDrag::BodyAxes
+        } else {
+            QuadraticDrag::Isotropic
+        };
         pass += 1;
         if pass > 4 {
             break;
         }
-        let beta = match (&rot, prefers_rotor_drag) {
-            (Some(r), true) => r.beta.clone(),
-            _ => iso.beta.clone(),
+        let best = match quadratic {
+            QuadraticDrag::Isotropic => iso.best(),
+            QuadraticDrag::BodyAxes => axes.best(),
         };
-        obs = observations(flights, cfg, opt, Some(&beta));
+        obs = observations(flights, cfg, opt, Some((&best.beta, quadratic)));
     }
     let n = obs.len();
 
@@ -315,15 +402,14 @@ pub fn identify(
         warnings.push(DragWarning::AltitudeNotHeld { spread });
     }
     // Wind: the residual of the best model varies once per revolution with the course.
-    let best = if prefers_rotor_drag {
-        rot.as_ref().unwrap_or(&iso)
-    } else {
-        &iso
+    let (best, quad): (&LsFit, fn(&Obs) -> f64) = match quadratic {
+        QuadraticDrag::Isotropic => (iso.best(), |o| o.speed * o.speed),
+        QuadraticDrag::BodyAxes => (axes.best(), |o| o.axes_reg),
     };
     let resid: Vec<f64> = obs
         .iter()
         .map(|o| {
-            let mut p = best.beta[0] * o.speed + best.beta[1] * o.speed * o.speed;
+            let mut p = best.beta[0] * o.speed + best.beta[1] * quad(o);
             if best.beta.len() == 3 {
                 p += best.beta[2] * o.rotor_reg;
             }
@@ -348,11 +434,111 @@ pub fn identify(
     }
     Ok(DragResult {
         isotropic: iso,
-        with_rotor: rot,
-        f_statistic,
-        prefers_rotor_drag,
+        body_axes: axes,
+        quadratic,
         speed_range: (smin, smax),
         mean_thrust: obs.iter().map(|o| o.thrust).sum::<f64>() / n as f64,
         warnings,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::MAX_ROTORS;
+    use crate::sysid::Sample;
+    use nalgebra::UnitQuaternion;
+
+    /// Circles at 1–5 m/s in still air at a constant heading (north), 20 s per speed, with
+    /// a ±0.5 m heave of period 4 s (it varies the thrust, which tells rotor drag from μ1),
+    /// the vehicle level (the fit uses only the force balance: the horizontal acceleration
+    /// is the drag's), with the aerodynamic force of `truth` and noise of 0.05 m/s² on the
+    /// acceleration.
+    fn circles(truth: &crate::model::DragModel, mass: f64, g: f64) -> Flight {
+        let (dt, radius) = (0.02, 8.0);
+        let q = UnitQuaternion::identity();
+        let mut samples = Vec::new();
+        let mut seed: u64 = 7;
+        let mut noise = || {
+            // Sum of uniforms (Irwin–Hall, n = 12): close to a unit normal.
+            let mut s = 0.0;
+            for _ in 0..12 {
+                seed = seed
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                s += (seed >> 11) as f64 / (1u64 << 53) as f64;
+            }
+            (s - 6.0) * 0.05
+        };
+        let mut angle: f64 = 0.0;
+        for (seg, speed) in [1.0, 2.0, 3.0, 4.0, 5.0].into_iter().enumerate() {
+            for i in 0..1000 {
+                let t = (seg * 1000 + i) as f64 * dt;
+                angle += speed * dt / radius;
+                let w = std::f64::consts::TAU / 4.0;
+                let (z, vz, az) = (
+                    -5.0 + 0.5 * (w * t).sin(),
+                    0.5 * w * (w * t).cos(),
+                    -0.5 * w * w * (w * t).sin(),
+                );
+                let mut v_w = Vector3::new(-angle.sin(), angle.cos(), 0.0) * speed;
+                v_w.z = vz;
+                // m a_z = m g − T + f_z; level, so the rotor drag has no vertical part.
+                let f0 = truth.total_force_w(&Vector3::zeros(), &v_w, &q, &Vector3::z(), 0.0);
+                let thrust = mass * (g - az) + f0.z;
+                let f = truth.total_force_w(&Vector3::zeros(), &v_w, &q, &Vector3::z(), thrust);
+                let a_w = Vector3::new(f.x / mass + noise(), f.y / mass + noise(), az + noise());
+                samples.push(Sample {
+                    t,
+                    p_w: Vector3::new(radius * angle.cos(), radius * angle.sin(), z),
+                    v_w,
+                    a_w,
+                    q_wb: q,
+                    omega_b: Vector3::zeros(),
+                    throttle: [0.4; MAX_ROTORS],
+                    n_rotors: 6,
+                    theta: Vec::new(),
+                    mass_unit: Vec::new(),
+                });
+            }
+        }
+        Flight::new("circles", samples).unwrap()
+    }
+
+    fn config(mass: f64) -> Config {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/config/hexarotor.toml");
+        let mut cfg = Config::load(path).unwrap();
+        cfg.vehicle.mass = mass;
+        cfg
+    }
+
+    #[test]
+    fn the_fit_picks_the_form_of_the_quadratic_term() {
+        let cfg = config(3.0);
+        let g = cfg.vehicle.gravity;
+        for (form, mu1, mu2, k) in [
+            (QuadraticDrag::BodyAxes, 0.10, 0.09, 0.013),
+            (QuadraticDrag::Isotropic, 0.10, 0.09, 0.013),
+            (QuadraticDrag::BodyAxes, 0.30, 0.05, 0.0),
+        ] {
+            let truth = crate::model::DragModel {
+                mu1,
+                mu2,
+                k_rd: k,
+                quadratic: form,
+            };
+            let r = identify(&[circles(&truth, 3.0, g)], &cfg, &DragOptions::default()).unwrap();
+            let (m1, m2) = r.mu();
+            assert_eq!(r.quadratic, form, "{r}");
+            // Within 6 % (the 95 % CI of the weakest case, 0.05 N/(m/s)², is ±6 %).
+            assert!((m2 - mu2).abs() < 0.06 * mu2, "μ2 {m2} vs {mu2}\n{r}");
+            assert!((m1 - mu1).abs() < 0.02, "μ1 {m1} vs {mu1}\n{r}");
+            assert!(
+                (r.rotor_drag() - k).abs() < 0.1 * k + 5e-4,
+                "k {} vs {k}\n{r}",
+                r.rotor_drag()
+            );
+            assert_eq!(r.prefers_rotor_drag(), k > 0.0, "{r}");
+        }
+    }
 }

@@ -338,8 +338,10 @@ pub fn least_squares(
 pub struct ConfigUpdate {
     /// `[drag] mu1, mu2`.
     pub drag: Option<(f64, f64)>,
-    /// `[drag] rotor_drag_coeff` (0 when the data prefer the isotropic model).
+    /// `[drag] rotor_drag_coeff` (0 when the data prefer a model without rotor drag).
     pub rotor_drag: Option<f64>,
+    /// `[drag] quadratic`: the form of the μ2 term the data prefer.
+    pub quadratic_drag: Option<crate::config::QuadraticDrag>,
     /// `coeff` of the `[[whiskers]]` with that `id`.
     pub whisker_coeffs: Vec<(u8, f64)>,
     /// `wash_coeff` (propeller wash κ_i) of the `[[whiskers]]` with that `id`.
@@ -363,7 +365,7 @@ pub fn write_config(input: &Path, out: &Path, update: &ConfigUpdate) -> Result<S
     let mut doc: toml_edit::DocumentMut = text
         .parse()
         .map_err(|e: toml_edit::TomlError| cfg_err(input, e.to_string()))?;
-    if update.drag.is_some() || update.rotor_drag.is_some() {
+    if update.drag.is_some() || update.rotor_drag.is_some() || update.quadratic_drag.is_some() {
         let d = doc["drag"]
             .as_table_like_mut()
             .ok_or_else(|| cfg_err(input, "no [drag] table".into()))?;
@@ -373,6 +375,21 @@ pub fn write_config(input: &Path, out: &Path, update: &ConfigUpdate) -> Result<S
         }
         if let Some(k) = update.rotor_drag {
             set_keep_decor(d, "rotor_drag_coeff", k);
+        }
+        if let Some(q) = update.quadratic_drag {
+            let name = match q {
+                crate::config::QuadraticDrag::Isotropic => "isotropic",
+                crate::config::QuadraticDrag::BodyAxes => "body_axes",
+            };
+            let decor = d
+                .get("quadratic")
+                .and_then(|i| i.as_value())
+                .map(|v| v.decor().clone());
+            let mut v = toml_edit::Value::from(name);
+            if let Some(dc) = decor {
+                *v.decor_mut() = dc;
+            }
+            d.insert("quadratic", toml_edit::Item::Value(v));
         }
     }
     let whisker_keys = update
@@ -445,6 +462,7 @@ mod tests {
         let update = ConfigUpdate {
             drag: Some((0.2634, 0.0512)),
             rotor_drag: Some(0.0123),
+            quadratic_drag: Some(crate::config::QuadraticDrag::BodyAxes),
             whisker_coeffs: vec![(1, 0.01843)],
             whisker_wash: vec![(1, 0.3)],
             whisker_mass: vec![(1, 0.000912)],
@@ -455,6 +473,7 @@ mod tests {
         assert_eq!(cfg.drag.mu1, 0.2634);
         assert_eq!(cfg.drag.mu2, 0.0512);
         assert_eq!(cfg.drag.rotor_drag_coeff, 0.0123);
+        assert_eq!(cfg.drag.quadratic, crate::config::QuadraticDrag::BodyAxes);
         let w1 = cfg.whiskers.iter().find(|w| w.id == 1).unwrap();
         assert_eq!(w1.coeff, 0.01843);
         assert_eq!(w1.wash_coeff, 0.3);

@@ -192,8 +192,9 @@ mod tests {
             }
         }
         assert!(max_dv <= 1.0 + 1e-9);
-        // Ramped down to rest within 3 s after 20 s.
-        assert!(st.t <= 23.0 + dt && st.speed == 0.0, "{st:?}");
+        // Ramped down to rest within 3 s after 20 s (one step late at most: the time
+        // accumulates in steps of dt).
+        assert!(st.t <= 23.0 + 2.0 * dt && st.speed == 0.0, "{st:?}");
         assert!(n > 2000);
     }
 }
