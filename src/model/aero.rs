@@ -247,6 +247,9 @@ impl DragModel {
     /// distances across the wind of [`AirframeSpread`] (first order in the spread: the
     /// parts' drags are summed as one drag at their weighted mean wind). `k = 0` is
     /// [`Self::total_force_w`] exactly.
+    // The model's inputs, each one quantity (the body z axis is the attitude's, passed
+    // because every caller has it at hand).
+    #[allow(clippy::too_many_arguments)]
     #[inline]
     pub fn total_force_in_falloff_w(
         &self,
