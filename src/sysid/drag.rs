@@ -20,7 +20,8 @@
 //!   two forms apart (at 45° between the axes the per-axis form is 1/√2 of the isotropic).
 //!
 //! The report says which model the data prefers: the rotor term by a partial F-test and
-//! AIC within each form, the form by AIC (both forms have the same number of parameters).
+//! AIC within each form, the form by AIC (both forms have the same number of parameters;
+//! the isotropic one unless the other's AIC is lower by more than 2).
 
 use super::{least_squares, segment_mask, Flight, LsFit, SysidError};
 use crate::config::{Config, QuadraticDrag};
@@ -163,7 +164,8 @@ pub struct DragResult {
     pub isotropic: FormFits,
     /// The fits with the quadratic term per body axis.
     pub body_axes: FormFits,
-    /// The form the data prefer (lower AIC of the two forms' preferred fits).
+    /// The form the data prefer: body axes where its preferred fit's AIC is lower than the
+    /// isotropic one's by more than 2, else isotropic.
     pub quadratic: QuadraticDrag,
     /// Speed range covered [m/s].
     pub speed_range: (f64, f64),
@@ -366,7 +368,10 @@ pub fn identify(
             |o| o.axes_reg,
             ["drag (body axes)", "drag (body axes + rotor)"],
         )?;
-        quadratic = if axes.best().aic < iso.best().aic {
+        // The paper's isotropic form unless the data clearly prefer the other (an AIC lower
+        // by more than 2: where the airflow stayed along one body axis the two are the
+        // same model).
+        quadratic = if axes.best().aic < iso.best().aic - 2.0 {
             QuadraticDrag::BodyAxes
         } else {
             QuadraticDrag::Isotropic
