@@ -47,6 +47,8 @@ pub struct SysidOptions {
 }
 
 /// Everything one run identified (for tests and callers that want numbers, not text).
+// One value per command run, returned once: its size does not matter.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum SysidOutcome {
     /// Drag result.
