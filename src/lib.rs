@@ -1,7 +1,7 @@
 //! whiskerd: wind, drag and interaction-force estimation for multirotors with whisker
-//! airflow sensors, after "Touch the Wind" (Tagliabue, Paris et al.).
+//! airflow sensors, after "Touch the Wind" (Tagliabue, Paris et al., arXiv:2003.02305).
 //!
-//! Data flow (see `DESIGN.md` §1): inputs become timestamped events, the estimator
+//! Data flow (see `docs/design.md` §1): inputs become timestamped events, the estimator
 //! (an unscented Kalman filter over the paper's models) turns them into estimates.
 #![warn(missing_docs)]
 

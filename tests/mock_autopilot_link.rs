@@ -172,7 +172,7 @@ async fn px4_link_requests_streams_and_decodes_inputs() {
             (ids::SERVO_OUTPUT_RAW, 20_000.0),
         ]
     );
-    // The daemon's HEARTBEAT as DESIGN.md §4 has it.
+    // The daemon's HEARTBEAT as docs/design.md §2.2 has it.
     let hb = &mock.received_of(0)[0];
     assert_eq!((hb.header.system_id, hb.header.component_id), (1, 191));
     let MavMessage::HEARTBEAT(h) = &hb.message else {

@@ -1,7 +1,7 @@
 //! Builders for the messages the daemon sends, from plain vectors and covariances.
 //!
 //! The daemon fills the inputs from the estimator's output; these functions only do the
-//! MAVLink conventions (DESIGN.md §4):
+//! MAVLink conventions (`docs/design.md` §2.2, §2.5):
 //! - HEARTBEAT: MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, MAV_STATE_ACTIVE.
 //! - COMMAND_LONG(MAV_CMD_SET_MESSAGE_INTERVAL): param1 message id, param2 interval [µs].
 //! - STATUSTEXT: ≤ 50 bytes in one message with id 0; longer texts in 50-byte chunks

@@ -1,6 +1,7 @@
 //! Pure physics of the paper's model-based approach, in the project's frames.
 //!
-//! Every function cites the equation label of `touch_the_wind.tex` it implements.
+//! Every function cites the label of the paper's equation it implements (*Touch the Wind*,
+//! arXiv:2003.02305; `docs/design.md` §4 lists the labels).
 //!
 //! # Frames
 //! The paper writes its equations with z up (gravity `−e3 g`, thrust `+e3_B f`). This

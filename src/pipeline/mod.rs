@@ -1,5 +1,5 @@
 //! The estimator pipeline: THE one path from timestamped inputs to published estimates,
-//! shared by the daemon, the replay tool and the hardware-in-the-loop runs (DESIGN.md §1).
+//! shared by the daemon, the replay tool and the hardware-in-the-loop runs (`docs/design.md` §1).
 //!
 //! ```text
 //! push(arrival, Input) ─► ReorderBuffer ─► in time order:

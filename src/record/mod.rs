@@ -1,4 +1,4 @@
-//! Recording: `.tlog` files, the format QGroundControl and MAVProxy write (DESIGN.md §2).
+//! Recording: `.tlog` files, the format QGroundControl and MAVProxy write (`docs/design.md` §2.6).
 //!
 //! A `.tlog` is a plain sequence of records, each an 8-byte **big-endian** timestamp
 //! (microseconds since the UNIX epoch) followed by one raw MAVLink frame (MAVLink 2 when we

@@ -1,4 +1,4 @@
-//! Whisker airflow sensors (`DESIGN.md` §1, the paper's "sensor driver" node):
+//! Whisker airflow sensors (`docs/design.md` §2.1, the paper's "sensor driver" node):
 //! the MLX90393 magnetometer driver, the I2C bus plumbing (shared bus, TCA9548A mux,
 //! Linux `/dev/i2c-N`), and the whisker processing b → θ.
 
