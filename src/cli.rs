@@ -36,9 +36,18 @@ pub struct CompletionsArgs {
 }
 
 impl CompletionsArgs {
-    /// Writes the completion script of `P`'s command line (binary `name`) to `out`.
-    pub fn write<P: clap::CommandFactory>(&self, name: &str, out: &mut dyn std::io::Write) {
-        clap_complete::generate(self.shell, &mut P::command(), name, out);
+    /// Writes the completion script of `P`'s command line (binary `name`) to `out`. The
+    /// script is generated in memory first (the generator panics on a failed write, such
+    /// as a closed pipe); a failed write is returned.
+    pub fn write<P: clap::CommandFactory>(
+        &self,
+        name: &str,
+        out: &mut dyn std::io::Write,
+    ) -> std::io::Result<()> {
+        let mut script = Vec::new();
+        clap_complete::generate(self.shell, &mut P::command(), name, &mut script);
+        out.write_all(&script)?;
+        out.flush()
     }
 }
 
@@ -82,6 +91,39 @@ pub fn chain(e: &dyn std::error::Error) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[derive(clap::Parser)]
+    #[command(name = "demo")]
+    struct Demo {
+        /// An option.
+        #[arg(long)]
+        speed: Option<f64>,
+    }
+
+    /// A writer whose reader has gone (a closed pipe).
+    struct ClosedPipe;
+    impl std::io::Write for ClosedPipe {
+        fn write(&mut self, _: &[u8]) -> std::io::Result<usize> {
+            Err(std::io::ErrorKind::BrokenPipe.into())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn completions_are_written_and_a_closed_pipe_is_an_error() {
+        let args = CompletionsArgs {
+            shell: clap_complete::Shell::Bash,
+        };
+        let mut out = Vec::new();
+        args.write::<Demo>("demo", &mut out).unwrap();
+        let script = String::from_utf8(out).unwrap();
+        assert!(script.contains("complete -F _demo"), "{script}");
+        assert!(script.contains("--speed"), "{script}");
+        let e = args.write::<Demo>("demo", &mut ClosedPipe).unwrap_err();
+        assert_eq!(e.kind(), std::io::ErrorKind::BrokenPipe);
+    }
 
     #[test]
     fn number_parsers_refuse_what_they_must() {

@@ -248,10 +248,9 @@ fn run(command: Command) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Configure(a) => configure_cmd(a),
-        Command::Completions(a) => {
-            a.write::<Cli>("whiskerd", &mut std::io::stdout());
-            Ok(())
-        }
+        Command::Completions(a) => a
+            .write::<Cli>("whiskerd", &mut std::io::stdout())
+            .context("writing the completion script"),
     }
 }
 

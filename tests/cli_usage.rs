@@ -265,3 +265,25 @@ fn devices_and_huge_files_are_refused_at_once() {
     let stderr = String::from_utf8(out.stderr).unwrap();
     assert!(stderr.contains("not a regular file"), "{stderr}");
 }
+
+#[test]
+fn a_failed_write_of_the_completions_is_an_error_not_a_panic() {
+    let full = std::fs::OpenOptions::new().write(true).open("/dev/full");
+    let Ok(full) = full else {
+        eprintln!("skipped: no /dev/full");
+        return;
+    };
+    let out = Command::new(env!("CARGO_BIN_EXE_whiskerd"))
+        .args(["completions", "bash"])
+        .env("RUST_BACKTRACE", "1")
+        .stdout(full)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1), "{out:?}");
+    let stderr = String::from_utf8(out.stderr).unwrap();
+    assert!(
+        stderr.starts_with("whiskerd: error: writing the completion script: "),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}

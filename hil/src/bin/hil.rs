@@ -374,10 +374,9 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::Demo(a) => demo(a),
         Command::Live(a) => Ok(hil::autopilot::live::run_live(&a)?),
         Command::SitlWhiskers(a) => sitl_whiskers(&a),
-        Command::Completions(a) => {
-            a.write::<Cli>("hil", &mut std::io::stdout());
-            Ok(())
-        }
+        Command::Completions(a) => a
+            .write::<Cli>("hil", &mut std::io::stdout())
+            .context("writing the completion script"),
     }
 }
 
