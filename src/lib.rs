@@ -17,6 +17,7 @@ pub mod log_limit;
 pub mod lstm;
 pub mod model;
 pub mod pipeline;
+pub mod progress;
 pub mod record;
 pub mod replay;
 pub mod sensor;

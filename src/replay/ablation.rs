@@ -242,11 +242,29 @@ pub fn ablate_records(
     records: &[Record],
     o: &AblationOptions,
 ) -> Result<Vec<PhaseErrors>, ReplayError> {
+    ablate_records_progress(
+        cfg,
+        offsets,
+        records,
+        o,
+        &mut crate::progress::Progress::hidden(),
+    )
+}
+
+/// [`ablate_records`], one unit of `progress` per variant replayed.
+pub fn ablate_records_progress(
+    cfg: &Config,
+    offsets: &[[f64; 2]],
+    records: &[Record],
+    o: &AblationOptions,
+    progress: &mut crate::progress::Progress,
+) -> Result<Vec<PhaseErrors>, ReplayError> {
     let mut out = Vec::with_capacity(VARIANTS.len());
     for v in VARIANTS {
         let c = variant_config(cfg, v).expect("a listed variant");
         let run = run_records(&c, offsets, records)?;
         out.push(phase_errors(&run, o));
+        progress.inc(1);
     }
     Ok(out)
 }
@@ -322,15 +340,22 @@ pub fn command(
     o: &AblationOptions,
 ) -> Result<String, ReplayError> {
     let mut s = String::new();
+    let mut progress = crate::progress::Progress::new(
+        "ablation",
+        (files.len() * VARIANTS.len()) as u64,
+        "replays",
+    );
     for f in files {
+        progress.set_message(f.display().to_string());
         let records = super::read_files(std::slice::from_ref(f))?;
-        let errors = ablate_records(cfg, offsets, &records, o)?;
+        let errors = ablate_records_progress(cfg, offsets, &records, o, &mut progress)?;
         s.push_str(&format_table(&FileAblation {
             file: f.display().to_string(),
             errors,
         }));
         s.push('\n');
     }
+    progress.finish();
     Ok(s)
 }
 

@@ -15,6 +15,7 @@ use crate::link::timesync::ClockAligner;
 use crate::pipeline::frontend::{FramePipeline, RecordedRole};
 use crate::pipeline::publish::{airflow_message, Publisher};
 use crate::pipeline::{pipeline_for, Output, PipelineError, Report};
+use crate::progress::Progress;
 use crate::record::{Record, RecordError, TlogReader, TlogWriter, WriterOptions};
 use mavlink_core::MavHeader;
 use nalgebra::Vector3;
@@ -157,12 +158,25 @@ pub fn run_records(
     offsets: &[[f64; 2]],
     records: &[Record],
 ) -> Result<ReplayRun, ReplayError> {
+    run_records_progress(cfg, offsets, records, &mut Progress::hidden())
+}
+
+/// [`run_records`], counting the records done on `progress` (every [`PROGRESS_STEP`]).
+pub fn run_records_progress(
+    cfg: &Config,
+    offsets: &[[f64; 2]],
+    records: &[Record],
+    progress: &mut Progress,
+) -> Result<ReplayRun, ReplayError> {
     let own = cfg.daemon.component_id;
     let mut feed = FramePipeline::new(cfg, pipeline_for(cfg, offsets)?);
     let mut run = ReplayRun::default();
     let mut truth = TruthCollector::default();
     for r in records {
         run.records += 1;
+        if run.records % PROGRESS_STEP == 0 {
+            progress.set(run.records);
+        }
         let sys = u8::try_from(r.header.system_id).unwrap_or(u8::MAX);
         let comp = r.header.component_id;
         if comp == own {
@@ -179,8 +193,12 @@ pub fn run_records(
     feed.finish();
     run.outputs.extend(feed.drain_outputs());
     run.truth = truth.finish();
+    progress.set(run.records);
     Ok(run)
 }
+
+/// Records between two progress updates of a replay.
+pub const PROGRESS_STEP: u64 = 20_000;
 
 /// Reads every record of the files (in order; rotated segments may be given together).
 pub fn read_files(files: &[PathBuf]) -> Result<Vec<Record>, ReplayError> {
@@ -516,7 +534,9 @@ pub fn command(
 ) -> Result<String, ReplayError> {
     let started = std::time::Instant::now();
     let records = read_files(files)?;
-    let run = run_records(cfg, offsets, &records)?;
+    let mut progress = Progress::new("replaying", records.len() as u64, "records");
+    let run = run_records_progress(cfg, offsets, &records, &mut progress)?;
+    progress.finish();
     let wall = started.elapsed().as_secs_f64();
     let out = opts
         .out

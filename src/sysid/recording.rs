@@ -371,23 +371,30 @@ pub fn flight_from_records(
     Ok((Flight::new(name, samples)?, rep))
 }
 
-/// Loads each file as one flight (`whiskerd sysid …`).
+/// Loads each file as one flight (`whiskerd sysid …`), with progress over the files.
 pub fn load_flights(
     files: &[PathBuf],
     cfg: &Config,
     offsets: &[[f64; 2]],
     opt: &LoadOptions,
 ) -> Result<Vec<(Flight, LoadReport)>, SysidError> {
-    files
+    let mut progress = crate::progress::Progress::new("reading", files.len() as u64, "files");
+    let flights = files
         .iter()
         .map(|f| {
+            progress.set_message(f.display().to_string());
+            progress.inc(0);
             let records = crate::replay::read_files(std::slice::from_ref(f)).map_err(|e| {
                 SysidError::Recording {
                     file: f.clone(),
                     message: e.to_string(),
                 }
             })?;
-            flight_from_records(f, &records, cfg, offsets, opt)
+            let flight = flight_from_records(f, &records, cfg, offsets, opt);
+            progress.inc(1);
+            flight
         })
-        .collect()
+        .collect();
+    progress.finish();
+    flights
 }

@@ -479,7 +479,7 @@ pub struct TrainCommand {
     pub out: PathBuf,
     /// Settings.
     pub opts: TrainOptions,
-    /// Show a `\r` progress line within epochs (a terminal); epoch lines are always logged.
+    /// Show a progress bar over the batches (on a terminal); epoch lines are always logged.
     pub progress_line: bool,
 }
 
@@ -510,15 +510,17 @@ pub fn command(
             f.unlabelled
         );
     }
+    // On a terminal a bar over every batch; the epoch lines are printed above it.
+    let mut bar = c
+        .progress_line
+        .then(|| crate::progress::Progress::new("training", c.opts.epochs as u64, "batches"));
     let t = train(&train_f, &val_f, &c.opts, |p| match p {
         Progress::Batch { epoch, done, total } => {
-            if c.progress_line && (done % 16 == 0 || done == total) {
-                let _ = write!(
-                    log,
-                    "\repoch {epoch}/{} batch {done}/{total}   ",
-                    c.opts.epochs
-                );
-                let _ = log.flush();
+            if let Some(b) = bar.as_mut() {
+                if epoch == 1 && done == 1 {
+                    b.set_total((c.opts.epochs * total) as u64);
+                }
+                b.set(((epoch - 1) * total + done) as u64);
             }
         }
         Progress::Epoch(s) => {
@@ -532,13 +534,21 @@ pub fn command(
                 ),
                 None => "no validation data".into(),
             };
-            let _ = writeln!(
-                log,
-                "\repoch {:>4}/{}  train loss {:.4}  {val}  [{:.0} s]",
+            let line = format!(
+                "epoch {:>4}/{}  train loss {:.4}  {val}  [{:.0} s]",
                 s.epoch, c.opts.epochs, s.train_loss, s.elapsed_s
             );
+            match &bar {
+                Some(b) => b.println(&line),
+                None => {
+                    let _ = writeln!(log, "{line}");
+                }
+            }
         }
     })?;
+    if let Some(b) = bar {
+        b.finish();
+    }
     t.model.save(&c.out)?;
     let r = t.residual_rmse;
     Ok(format!(
