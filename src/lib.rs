@@ -17,6 +17,8 @@ pub mod log_limit;
 pub mod lstm;
 pub mod model;
 pub mod pipeline;
+#[cfg(feature = "plot")]
+pub mod plot;
 pub mod progress;
 pub mod record;
 pub mod replay;

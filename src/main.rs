@@ -42,6 +42,9 @@ enum Command {
     Ablate(AblateArgs),
     /// Identify drag, whisker or thrust coefficients from recorded flights.
     Sysid(SysidArgs),
+    /// Draw the time series of a recording or of a replay's CSV as PNG figures: wind,
+    /// airflow, drag and touch with 1-sigma, thrust scale, health bits, input rates.
+    Plot(PlotArgs),
     /// Export a recording as one CSV file per MAVLink message type.
     Export(ExportArgs),
     /// Check a configuration file and print what it describes.
@@ -157,6 +160,19 @@ struct SysidArgs {
 }
 
 #[derive(Debug, Args)]
+struct PlotArgs {
+    /// A recording (replayed with the configuration) or the estimate CSV of `whiskerd
+    /// replay` (plotted as it is).
+    #[arg(value_name = "FLIGHT.tlog|ESTIMATES.csv")]
+    input: PathBuf,
+    /// Directory for the PNG files (created if missing; files of the same names replaced).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    #[command(flatten)]
+    config: OptionalConfig,
+}
+
+#[derive(Debug, Args)]
 struct ExportArgs {
     /// The recording.
     #[arg(value_name = "FILE.tlog")]
@@ -225,6 +241,7 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::Train(a) => train_cmd(a),
         Command::Ablate(a) => ablate_cmd(a),
         Command::Sysid(a) => sysid_cmd(a),
+        Command::Plot(a) => plot_cmd(a),
         Command::Export(a) => export_cmd(&a.input, &a.csv),
         Command::CheckConfig(a) => {
             let Some(path) = a.file.or(a.config) else {
@@ -252,6 +269,44 @@ fn run(command: Command) -> anyhow::Result<()> {
             .write::<Cli>("whiskerd", &mut std::io::stdout())
             .context("writing the completion script"),
     }
+}
+
+/// `whiskerd plot`: the figures of one flight.
+#[cfg(feature = "plot")]
+fn plot_cmd(a: PlotArgs) -> anyhow::Result<()> {
+    // The replay's contact and ground-zero messages are not what the figures are for.
+    if std::env::var_os("RUST_LOG").is_none() {
+        std::env::set_var("RUST_LOG", "warn");
+    }
+    init_logging();
+    let config = a.config.config;
+    let cfg = whiskerd::config::Config::load(&config)?;
+    let offsets = whiskerd::sensor::cli::load_offsets(&cfg, &config)?;
+    let s = whiskerd::plot::flight::command(&a.input, &a.out, &cfg, &offsets)
+        .with_context(|| format!("plotting {}", a.input.display()))?;
+    for f in &s.files {
+        println!("{}", f.display());
+    }
+    println!(
+        "{}: {} estimates plotted{}{}",
+        a.input.display(),
+        s.estimates,
+        if s.truth { ", truth overlaid" } else { "" },
+        match s.reproduces_recording {
+            Some(true) => "; the replay reproduces the recorded estimates",
+            Some(false) => {
+                "; the replay differs from the recorded estimates (another configuration?)"
+            }
+            None => "",
+        }
+    );
+    Ok(())
+}
+
+/// `whiskerd plot` in a build without the `plot` feature.
+#[cfg(not(feature = "plot"))]
+fn plot_cmd(_: PlotArgs) -> anyhow::Result<()> {
+    anyhow::bail!("this whiskerd was built without plotting (cargo feature `plot`)")
 }
 
 /// `whiskerd export`: one CSV per message type.
@@ -551,6 +606,12 @@ mod tests {
         assert_eq!(a.write_config, Some("N.toml".into()));
         assert_eq!(a.thrust_scale, Some(0.9));
 
+        let Command::Plot(a) = parse(&["plot", "F.tlog", "--out", "figs/"]) else {
+            panic!("plot")
+        };
+        assert_eq!((a.input, a.out), ("F.tlog".into(), "figs/".into()));
+        assert_eq!(a.config.config, PathBuf::from(DEFAULT_CONFIG));
+
         for args in [
             &["export", "F.tlog", "--csv", "out/"][..],
             &["export", "--csv", "out/", "F.tlog"],
@@ -617,6 +678,7 @@ mod tests {
                 &["sysid", "drag", "a.tlog", "--thrust-scale", "0"],
                 "`0` is not a positive number",
             ),
+            (&["plot", "F.tlog"], "--out <DIR>"),
             (&["check-config"], "Usage: whiskerd check-config <FILE>"),
             (
                 &["check-config", "a.toml", "--config", "b.toml"],

@@ -60,6 +60,14 @@ const COMMANDS: &[(&str, &[&str])] = &[
             "--thrust-scale <S>",
         ],
     ),
+    (
+        "plot",
+        &[
+            "<FLIGHT.tlog|ESTIMATES.csv>",
+            "--out <DIR>",
+            "--config <FILE>",
+        ],
+    ),
     ("export", &["<FILE.tlog>", "--csv <DIR>"]),
     ("check-config", &["<FILE>", "--config <FILE>"]),
     ("sensors", &["--config <FILE>"]),
