@@ -13,6 +13,7 @@ pub mod imu;
 pub mod motor;
 pub mod odometry;
 pub mod recording;
+pub mod report;
 pub mod rng;
 pub mod scenario;
 pub mod sim;

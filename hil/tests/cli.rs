@@ -49,6 +49,7 @@ const COMMANDS: &[(&str, &[&str])] = &[
             "--odometry-ned",
         ],
     ),
+    ("report", &["--out <DIR>", "--quick"]),
     (
         "sitl-whiskers",
         &[

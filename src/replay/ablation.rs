@@ -154,6 +154,37 @@ pub struct PhaseErrors {
     pub wind: [Rms; 4],
     /// Relative airflow error (body axes) over the whole airborne part.
     pub airflow: Rms,
+    /// Estimated and true magnitudes per phase (the paper's "6 N for 4 N").
+    pub magnitudes: [PhaseMagnitudes; 4],
+}
+
+/// Mean and largest magnitudes of one phase's settled estimates and of the truth at them.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct PhaseMagnitudes {
+    /// Estimates counted.
+    pub n: usize,
+    /// |f_touch|: estimate sum, estimate max, truth sum, truth max [N].
+    pub touch: [f64; 4],
+    /// |f_drag|: estimate sum, estimate max, truth sum, truth max [N].
+    pub drag: [f64; 4],
+    /// |v_wind|: estimate sum, estimate max, truth sum, truth max [m/s].
+    pub wind: [f64; 4],
+}
+
+impl PhaseMagnitudes {
+    fn add(q: &mut [f64; 4], est: f64, truth: f64) {
+        q[0] += est;
+        q[1] = q[1].max(est);
+        q[2] += truth;
+        q[3] = q[3].max(truth);
+    }
+
+    /// (estimate mean, estimate max, truth mean, truth max) of one of the quantities
+    /// (NaN means without estimates).
+    pub fn summary(&self, q: &[f64; 4]) -> [f64; 4] {
+        let n = self.n as f64;
+        [q[0] / n, q[1], q[2] / n, q[3]]
+    }
 }
 
 fn classify(tr: &TruthSample, o: &AblationOptions) -> Option<usize> {
@@ -220,6 +251,24 @@ pub fn phase_errors(run: &ReplayRun, o: &AblationOptions) -> PhaseErrors {
         if ph == 1 {
             out.spurious_touch.add(&e.f_touch_w.mean);
         }
+        let m = &mut out.magnitudes[ph];
+        m.n += 1;
+        let norm = |x: &Vector3<f64>, y: &Vector3<f64>| lerp(x, y).norm();
+        PhaseMagnitudes::add(
+            &mut m.touch,
+            e.f_touch_w.mean.norm(),
+            norm(&a.f_touch_w, &b.f_touch_w),
+        );
+        PhaseMagnitudes::add(
+            &mut m.drag,
+            e.f_drag_w.mean.norm(),
+            norm(&a.f_drag_w, &b.f_drag_w),
+        );
+        PhaseMagnitudes::add(
+            &mut m.wind,
+            e.v_wind_w.mean.norm(),
+            norm(&a.v_wind_w, &b.v_wind_w),
+        );
     }
     out
 }
@@ -269,16 +318,48 @@ pub fn ablate_records_progress(
     Ok(out)
 }
 
-fn row(s: &mut String, label: &str, values: impl Iterator<Item = f64>) {
-    let _ = write!(s, "{label:<34}");
-    for v in values {
-        if v.is_finite() {
-            let _ = write!(s, " {v:>12.3}");
-        } else {
-            let _ = write!(s, " {:>12}", "-");
+/// The rows of one recording's table: (label, a value per variant in [`VARIANTS`] order;
+/// NaN where the variant has no estimate for the row).
+pub fn table_rows(f: &FileAblation) -> Vec<(String, Vec<f64>)> {
+    let mut rows = Vec::new();
+    let mut row = |label: String, values: Vec<f64>| rows.push((label, values));
+    let e = &f.errors;
+    for (ph, name) in PHASES.iter().enumerate() {
+        if e.iter().all(|x| x.touch[ph].n == 0) {
+            continue;
+        }
+        for (k, axis) in ["n", "e", "d"].iter().enumerate() {
+            row(
+                format!("{name}: touch err {axis} [N]"),
+                e.iter().map(|x| x.touch[ph].axes()[k]).collect(),
+            );
+        }
+        if ph == 0 {
+            row(
+                "hover: vertical wind err [m/s]".into(),
+                e.iter().map(|x| x.wind[0].axes()[2]).collect(),
+            );
+        }
+        if ph == 1 {
+            row(
+                "wind: spurious |touch| [N]".into(),
+                e.iter().map(|x| x.spurious_touch.norm()).collect(),
+            );
+        }
+        if ph == 1 || ph == 2 {
+            row(
+                format!("{name}: |drag err| [N]"),
+                e.iter().map(|x| x.drag[ph].norm()).collect(),
+            );
         }
     }
-    s.push('\n');
+    for (k, axis) in ["x", "y", "z"].iter().enumerate() {
+        row(
+            format!("airflow RMSE {axis} [m/s]"),
+            e.iter().map(|x| x.airflow.axes()[k]).collect(),
+        );
+    }
+    rows
 }
 
 /// Formats the table of one recording: a column per variant.
@@ -288,46 +369,16 @@ pub fn format_table(f: &FileAblation) -> String {
         let _ = write!(s, " {v:>12}");
     }
     s.push('\n');
-    let e = &f.errors;
-    for (ph, name) in PHASES.iter().enumerate() {
-        if e.iter().all(|x| x.touch[ph].n == 0) {
-            continue;
+    for (label, values) in table_rows(f) {
+        let _ = write!(s, "{label:<34}");
+        for v in values {
+            if v.is_finite() {
+                let _ = write!(s, " {v:>12.3}");
+            } else {
+                let _ = write!(s, " {:>12}", "-");
+            }
         }
-        for (k, axis) in ["n", "e", "d"].iter().enumerate() {
-            row(
-                &mut s,
-                &format!("{name}: touch err {axis} [N]"),
-                e.iter().map(|x| x.touch[ph].axes()[k]),
-            );
-        }
-        if ph == 0 {
-            row(
-                &mut s,
-                "hover: vertical wind err [m/s]",
-                e.iter().map(|x| x.wind[0].axes()[2]),
-            );
-        }
-        if ph == 1 {
-            row(
-                &mut s,
-                "wind: spurious |touch| [N]",
-                e.iter().map(|x| x.spurious_touch.norm()),
-            );
-        }
-        if ph == 1 || ph == 2 {
-            row(
-                &mut s,
-                &format!("{name}: |drag err| [N]"),
-                e.iter().map(|x| x.drag[ph].norm()),
-            );
-        }
-    }
-    for (k, axis) in ["x", "y", "z"].iter().enumerate() {
-        row(
-            &mut s,
-            &format!("airflow RMSE {axis} [m/s]"),
-            e.iter().map(|x| x.airflow.axes()[k]),
-        );
+        s.push('\n');
     }
     s
 }

@@ -618,6 +618,17 @@ pub fn table1(
     records: &[Record],
     model: &Path,
 ) -> Result<Table1, ReplayError> {
+    Ok(table1_runs(cfg, offsets, records, model)?.0)
+}
+
+/// [`table1`] and the replays it was computed from: the model-based filter's, the
+/// LSTM-fed filter's (for plotting their time series).
+pub fn table1_runs(
+    cfg: &Config,
+    offsets: &[[f64; 2]],
+    records: &[Record],
+    model: &Path,
+) -> Result<(Table1, ReplayRun, ReplayRun), ReplayError> {
     use crate::config::AirflowChoice;
     let mut c_ukf = cfg.clone();
     c_ukf.daemon.airflow = AirflowChoice::WhiskerModel;
@@ -654,12 +665,13 @@ pub fn table1(
         .iter()
         .filter(|r| r.airflow_source != crate::pipeline::AirflowSource::Lstm)
         .count() as u64;
-    Ok(Table1 {
+    let t = Table1 {
         ukf: (ukf.0[0], ukf.1),
         lstm: (lstm.0[0], lstm.1),
         network,
         lstm_fallbacks,
-    })
+    };
+    Ok((t, ukf_run, lstm_run))
 }
 
 /// Formats [`Table1`] beside the paper's values.

@@ -173,6 +173,8 @@ pub struct DragResult {
     pub mean_thrust: f64,
     /// Warnings.
     pub warnings: Vec<DragWarning>,
+    /// The samples of the final fit: (speed [m/s], drag along the velocity [N]).
+    pub samples: Vec<(f64, f64)>,
 }
 
 impl DragResult {
@@ -444,6 +446,7 @@ pub fn identify(
         speed_range: (smin, smax),
         mean_thrust: obs.iter().map(|o| o.thrust).sum::<f64>() / n as f64,
         warnings,
+        samples: obs.iter().map(|o| (o.speed, o.drag)).collect(),
     })
 }
 

@@ -143,6 +143,10 @@ pub struct SensorFit {
     pub rms_residual_paper: f64,
     /// Exponent n of `|θ| ∝ |v_s|^n` (quadratic law: 2); NaN if too few fast samples.
     pub exponent: f64,
+    /// The samples used, for plotting `eq:whisker_measurement`: (`√(|v_s| |v_s,xy|)` [m/s]
+    /// with the identified wash, `|θ − λ_i J f_s|` [rad]); the paper's model is
+    /// `|θ| = c_i x²` in these coordinates.
+    pub samples: Vec<(f64, f64)>,
 }
 
 /// Result of `sysid whiskers`.
@@ -662,6 +666,18 @@ pub fn identify(
                 m += 1.0;
             }
         }
+        let samples = obs
+            .iter()
+            .map(|o| {
+                let v_s = geo
+                    .r_bs
+                    .tr_mul(&(o.v_b + Vector3::new(0.0, 0.0, kappa * o.wash_unit)));
+                (
+                    (v_s.norm() * v_s.xy().norm()).sqrt(),
+                    (o.theta - o.mass_unit * lambda).norm(),
+                )
+            })
+            .collect();
         let exponent = if m >= 20.0 && (m * sxx - sx * sx) > 1e-6 * m * m {
             (m * sxy - sx * sy) / (m * sxx - sx * sx)
         } else {
@@ -692,6 +708,7 @@ pub fn identify(
             rms_residual: (s_final / (2 * n) as f64).sqrt(),
             rms_residual_paper: rms_paper,
             exponent,
+            samples,
         });
     }
     let (l, ci) = pooled.lambda();

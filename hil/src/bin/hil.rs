@@ -43,6 +43,9 @@ enum Command {
     /// Simulate whisker readings on an autopilot SITL's truth and route them to the daemon
     /// with every autopilot frame (until interrupted).
     SitlWhiskers(hil::sitl::whiskers::RouterArgs),
+    /// Fly the paper's experiments in the simulated world and write a report (Markdown page
+    /// with PNG figures and CSV tables, each beside the paper's numbers).
+    Report(ReportArgs),
     /// Print a shell completion script (e.g. `hil completions bash`).
     Completions(whiskerd::cli::CompletionsArgs),
 }
@@ -94,6 +97,17 @@ struct DemoArgs {
     /// Seed of the world's noise [default: the scenario's].
     #[arg(long, value_name = "N")]
     seed: Option<u64>,
+}
+
+/// Parsed command line of `hil report`.
+#[derive(Debug, PartialEq, Args)]
+struct ReportArgs {
+    /// Directory the report is written into (created; files in it are replaced).
+    #[arg(long, value_name = "DIR")]
+    out: PathBuf,
+    /// Shorter flights and training: every figure and table in about two minutes.
+    #[arg(long)]
+    quick: bool,
 }
 
 #[derive(Default)]
@@ -362,6 +376,25 @@ fn sitl_whiskers(args: &hil::sitl::whiskers::RouterArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// `hil report`: the paper's experiments, figures and tables.
+fn report(a: &ReportArgs) -> anyhow::Result<()> {
+    let s = hil::report::run(&hil::report::ReportOptions {
+        out: a.out.clone(),
+        quick: a.quick,
+    })?;
+    println!(
+        "{} ({} figures, {} tables) in {:.1} s; checked: {} figures, {} tables, {} numbers",
+        s.report.display(),
+        s.figures.len(),
+        s.tables.len(),
+        s.wall_s,
+        s.checked.figures,
+        s.checked.tables,
+        s.checked.numbers
+    );
+    Ok(())
+}
+
 /// Errors print their cause chain, usage errors exit with 2 ([`whiskerd::cli`]).
 fn main() -> std::process::ExitCode {
     whiskerd::cli::main("hil", |cli: Cli| run(cli.command))
@@ -374,6 +407,7 @@ fn run(command: Command) -> anyhow::Result<()> {
         Command::Demo(a) => demo(a),
         Command::Live(a) => Ok(hil::autopilot::live::run_live(&a)?),
         Command::SitlWhiskers(a) => sitl_whiskers(&a),
+        Command::Report(a) => report(&a),
         Command::Completions(a) => a
             .write::<Cli>("hil", &mut std::io::stdout())
             .context("writing the completion script"),
@@ -400,6 +434,26 @@ mod tests {
     fn the_command_line_is_consistent() {
         use clap::CommandFactory;
         Cli::command().debug_assert();
+    }
+
+    #[test]
+    fn report_takes_an_output_directory() {
+        let parse = |args: &[&str]| {
+            let argv = ["hil", "report"].into_iter().chain(args.iter().copied());
+            Cli::try_parse_from(argv).map(|c| c.command)
+        };
+        let Ok(Command::Report(a)) = parse(&["--out", "r/", "--quick"]) else {
+            panic!("report")
+        };
+        assert_eq!(
+            a,
+            ReportArgs {
+                out: "r/".into(),
+                quick: true
+            }
+        );
+        let e = parse(&["--quick"]).unwrap_err().to_string();
+        assert!(e.contains("--out <DIR>"), "{e}");
     }
 
     #[test]
