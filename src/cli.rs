@@ -27,6 +27,21 @@ pub fn exit<E: Display>(name: &str, result: Result<(), E>) -> ExitCode {
     }
 }
 
+/// Gives SIGPIPE its default action back, for a command whose output may go to a pipe
+/// that closes early (`whiskerd replay … | head`, `hil live … | head`): the command then
+/// ends quietly on its next write, as other command-line tools do, where Rust's runtime
+/// (which ignores SIGPIPE) would turn every later print into a panic. Call it before any
+/// thread is started. Not for the daemon (`whiskerd run`): a closed pipe on its standard
+/// streams (a restarted journal) must not stop it.
+pub fn default_sigpipe() {
+    // SAFETY: sets a signal's disposition, no handler runs Rust code; called from `main`
+    // before any thread exists.
+    #[cfg(unix)]
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
+}
+
 /// `completions SHELL`: the shell's completion script for a binary, on stdout.
 #[derive(Debug, Clone, clap::Args)]
 pub struct CompletionsArgs {

@@ -235,6 +235,9 @@ fn main() -> std::process::ExitCode {
 
 /// Runs one command.
 fn run(command: Command) -> anyhow::Result<()> {
+    if !matches!(command, Command::Run(_)) {
+        whiskerd::cli::default_sigpipe();
+    }
     match command {
         Command::Run(a) => run_cmd(a.config),
         Command::Replay(a) => replay_cmd(a),

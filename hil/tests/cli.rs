@@ -143,3 +143,50 @@ fn usage_errors_exit_2() {
     assert!(stderr.starts_with("hil: error: "), "{stderr}");
     assert!(stderr.contains("/nonexistent/scenario.toml"), "{stderr}");
 }
+
+#[test]
+fn a_closed_output_pipe_ends_the_command_quietly() {
+    use std::io::BufRead;
+    use std::os::unix::process::ExitStatusExt;
+    // `hil live` prints a line at start and one a second: the reader takes the first and
+    // goes away (as `| head -1` does); the next print must end the process by SIGPIPE, not
+    // a panic.
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_hil"))
+        .args(["live", "hil/scenarios/hover.toml", "--autopilot"])
+        .arg(format!("udpout:127.0.0.1:{port}"))
+        .current_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/.."))
+        .env("RUST_BACKTRACE", "1")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    std::io::BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut first)
+        .unwrap();
+    assert!(first.starts_with("hil live: "), "{first}");
+    // The reader is dropped here: the pipe is closed.
+    let start = std::time::Instant::now();
+    let status = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        if start.elapsed() > std::time::Duration::from_secs(10) {
+            child.kill().ok();
+            panic!("still running 10 s after its output closed");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    let mut stderr = String::new();
+    std::io::Read::read_to_string(&mut child.stderr.take().unwrap(), &mut stderr).unwrap();
+    assert_eq!(status.signal(), Some(SIGPIPE), "{status:?}: {stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}
+
+/// SIGPIPE's number (Linux and the BSDs).
+const SIGPIPE: i32 = 13;

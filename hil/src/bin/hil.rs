@@ -402,6 +402,7 @@ fn main() -> std::process::ExitCode {
 
 /// Runs one command.
 fn run(command: Command) -> anyhow::Result<()> {
+    whiskerd::cli::default_sigpipe();
     match command {
         Command::Fly(a) => fly(&a),
         Command::Demo(a) => demo(a),
