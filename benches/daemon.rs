@@ -44,8 +44,8 @@ const FLIGHT_S: f64 = 20.0;
 fn bench(c: &mut Criterion) {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let loaded = Scenario::load(root.join("hil/scenarios/daemon_check.toml")).unwrap();
-    let cfg = loaded.vehicle.clone();
-    let mut sim = Sim::new(&loaded.scenario, &loaded.vehicle, None).unwrap();
+    let cfg = loaded.config.clone();
+    let mut sim = Sim::new(&loaded.scenario, &loaded.truth, None).unwrap();
     let dir = std::env::temp_dir().join(format!("whiskerd-bench-daemon-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("flight.tlog");

@@ -524,115 +524,14 @@ impl Config {
 
     /// Checks every value for physical sense. `file` names the source in errors.
     pub fn validate(&self, file: &Path) -> Result<(), ConfigError> {
+        validate_airframe(
+            &self.vehicle,
+            &self.drag,
+            &self.rotors,
+            &self.whiskers,
+            file,
+        )?;
         let mut v = Validator { file };
-        let veh = &self.vehicle;
-        v.positive("vehicle.mass", veh.mass)?;
-        v.positive("vehicle.gravity", veh.gravity)?;
-        v.positive("vehicle.air_density", veh.air_density)?;
-        for (r, row) in veh.inertia.iter().enumerate() {
-            for (c, x) in row.iter().enumerate() {
-                v.finite(&format!("vehicle.inertia[{r}][{c}]"), *x)?;
-            }
-        }
-        let j = self.inertia();
-        if (j - j.transpose()).abs().max() > 1e-12 * j.abs().max().max(1.0) {
-            return v.fail("vehicle.inertia", "must be symmetric");
-        }
-        if j.cholesky().is_none() {
-            return v.fail("vehicle.inertia", "must be positive definite");
-        }
-        v.non_negative("drag.mu1", self.drag.mu1)?;
-        v.non_negative("drag.mu2", self.drag.mu2)?;
-        v.non_negative("drag.rotor_drag_coeff", self.drag.rotor_drag_coeff)?;
-
-        if self.rotors.is_empty() {
-            return v.fail("rotors", "at least one rotor is required");
-        }
-        let mut channels = Vec::new();
-        for (i, r) in self.rotors.iter().enumerate() {
-            let k = |f: &str| format!("rotors[{i}].{f}");
-            for (a, x) in r.position_b.iter().enumerate() {
-                v.finite(&format!("rotors[{i}].position_b[{a}]"), *x)?;
-            }
-            v.positive(&k("thrust_max"), r.thrust_max)?;
-            v.finite(&k("thrust_model_factor"), r.thrust_model_factor)?;
-            if !(0.0..=1.0).contains(&r.thrust_model_factor) {
-                return v.fail(&k("thrust_model_factor"), "must be within [0, 1]");
-            }
-            v.non_negative(&k("yaw_torque_coeff"), r.yaw_torque_coeff)?;
-            if r.pwm_max <= r.pwm_min {
-                return v.fail(&k("pwm_max"), "must be greater than pwm_min");
-            }
-            if r.output_channel == 0 || r.output_channel > 32 {
-                return v.fail(&k("output_channel"), "must be within 1..=32");
-            }
-            if channels.contains(&r.output_channel) {
-                return v.fail(&k("output_channel"), "is used by another rotor");
-            }
-            channels.push(r.output_channel);
-        }
-        let total_thrust: f64 = self.rotors.iter().map(|r| r.thrust_max).sum();
-        if total_thrust <= veh.mass * veh.gravity {
-            return v.fail(
-                "rotors",
-                &format!(
-                    "total thrust_max {total_thrust:.2} N cannot lift the vehicle's weight {:.2} N",
-                    veh.mass * veh.gravity
-                ),
-            );
-        }
-
-        let mut ids = Vec::new();
-        let mut locations: Vec<(&str, Option<u8>, u8)> = Vec::new();
-        for (i, w) in self.whiskers.iter().enumerate() {
-            let k = |f: &str| format!("whiskers[{i}].{f}");
-            if ids.contains(&w.id) {
-                return v.fail(&k("id"), &format!("sensor id {} is not unique", w.id));
-            }
-            ids.push(w.id);
-            for (a, x) in w.position_b.iter().enumerate() {
-                v.finite(&format!("whiskers[{i}].position_b[{a}]"), *x)?;
-            }
-            w.rotation
-                .to_rotation()
-                .map_err(|m| v.err(&k("rotation"), &m))?;
-            v.positive(&k("coeff"), w.coeff)?;
-            v.finite(&k("wash_coeff"), w.wash_coeff)?;
-            v.non_negative(&k("rod_length"), w.rod_length)?;
-            v.finite(&k("mass_coeff"), w.mass_coeff)?;
-            if w.mass_coeff.abs() > 0.1 {
-                return v.fail(&k("mass_coeff"), "must be within ±0.1 rad/(m/s²)");
-            }
-            if w.rod_length > 1.0 {
-                return v.fail(&k("rod_length"), "must be at most 1 m");
-            }
-            if !(0x0C..=0x0F).contains(&w.i2c.address) {
-                return v.fail(
-                    &k("i2c.address"),
-                    &format!(
-                        "0x{:02X} is not an MLX90393 address (0x0C–0x0F)",
-                        w.i2c.address
-                    ),
-                );
-            }
-            if let Some(ch) = w.i2c.mux_channel {
-                if ch > 7 {
-                    return v.fail(&k("i2c.mux_channel"), "a TCA9548A has channels 0–7");
-                }
-            }
-            if w.i2c.bus.is_empty() {
-                return v.fail(&k("i2c.bus"), "must name a device, e.g. /dev/i2c-1");
-            }
-            let loc = (w.i2c.bus.as_str(), w.i2c.mux_channel, w.i2c.address);
-            if locations.contains(&loc) {
-                return v.fail(
-                    &k("i2c"),
-                    "another sensor has the same bus, channel and address",
-                );
-            }
-            locations.push(loc);
-        }
-
         let f = &self.filter;
         for (key, x) in [
             ("filter.q_f_touch", f.q_f_touch),
@@ -814,8 +713,136 @@ impl Config {
 
     /// The inertia tensor J as a matrix [kg m²].
     pub fn inertia(&self) -> Matrix3<f64> {
-        Matrix3::from_fn(|r, c| self.vehicle.inertia[r][c])
+        self.vehicle.inertia()
     }
+}
+
+impl VehicleConfig {
+    /// The inertia tensor J as a matrix [kg m²].
+    pub fn inertia(&self) -> Matrix3<f64> {
+        Matrix3::from_fn(|r, c| self.inertia[r][c])
+    }
+}
+
+/// Checks the airframe sections of a vehicle description — `[vehicle]`, `[drag]`,
+/// `[[rotors]]`, `[[whiskers]]` — for physical sense, as [`Config::validate`] does for a
+/// whole config; `file` names the source in errors. Also used by descriptions that share
+/// these sections without being a filter config (the simulator's truth vehicles).
+pub fn validate_airframe(
+    veh: &VehicleConfig,
+    drag: &DragConfig,
+    rotors: &[RotorConfig],
+    whiskers: &[WhiskerConfig],
+    file: &Path,
+) -> Result<(), ConfigError> {
+    let mut v = Validator { file };
+    v.positive("vehicle.mass", veh.mass)?;
+    v.positive("vehicle.gravity", veh.gravity)?;
+    v.positive("vehicle.air_density", veh.air_density)?;
+    for (r, row) in veh.inertia.iter().enumerate() {
+        for (c, x) in row.iter().enumerate() {
+            v.finite(&format!("vehicle.inertia[{r}][{c}]"), *x)?;
+        }
+    }
+    let j = veh.inertia();
+    if (j - j.transpose()).abs().max() > 1e-12 * j.abs().max().max(1.0) {
+        return v.fail("vehicle.inertia", "must be symmetric");
+    }
+    if j.cholesky().is_none() {
+        return v.fail("vehicle.inertia", "must be positive definite");
+    }
+    v.non_negative("drag.mu1", drag.mu1)?;
+    v.non_negative("drag.mu2", drag.mu2)?;
+    v.non_negative("drag.rotor_drag_coeff", drag.rotor_drag_coeff)?;
+
+    if rotors.is_empty() {
+        return v.fail("rotors", "at least one rotor is required");
+    }
+    let mut channels = Vec::new();
+    for (i, r) in rotors.iter().enumerate() {
+        let k = |f: &str| format!("rotors[{i}].{f}");
+        for (a, x) in r.position_b.iter().enumerate() {
+            v.finite(&format!("rotors[{i}].position_b[{a}]"), *x)?;
+        }
+        v.positive(&k("thrust_max"), r.thrust_max)?;
+        v.finite(&k("thrust_model_factor"), r.thrust_model_factor)?;
+        if !(0.0..=1.0).contains(&r.thrust_model_factor) {
+            return v.fail(&k("thrust_model_factor"), "must be within [0, 1]");
+        }
+        v.non_negative(&k("yaw_torque_coeff"), r.yaw_torque_coeff)?;
+        if r.pwm_max <= r.pwm_min {
+            return v.fail(&k("pwm_max"), "must be greater than pwm_min");
+        }
+        if r.output_channel == 0 || r.output_channel > 32 {
+            return v.fail(&k("output_channel"), "must be within 1..=32");
+        }
+        if channels.contains(&r.output_channel) {
+            return v.fail(&k("output_channel"), "is used by another rotor");
+        }
+        channels.push(r.output_channel);
+    }
+    let total_thrust: f64 = rotors.iter().map(|r| r.thrust_max).sum();
+    if total_thrust <= veh.mass * veh.gravity {
+        return v.fail(
+            "rotors",
+            &format!(
+                "total thrust_max {total_thrust:.2} N cannot lift the vehicle's weight {:.2} N",
+                veh.mass * veh.gravity
+            ),
+        );
+    }
+
+    let mut ids = Vec::new();
+    let mut locations: Vec<(&str, Option<u8>, u8)> = Vec::new();
+    for (i, w) in whiskers.iter().enumerate() {
+        let k = |f: &str| format!("whiskers[{i}].{f}");
+        if ids.contains(&w.id) {
+            return v.fail(&k("id"), &format!("sensor id {} is not unique", w.id));
+        }
+        ids.push(w.id);
+        for (a, x) in w.position_b.iter().enumerate() {
+            v.finite(&format!("whiskers[{i}].position_b[{a}]"), *x)?;
+        }
+        w.rotation
+            .to_rotation()
+            .map_err(|m| v.err(&k("rotation"), &m))?;
+        v.positive(&k("coeff"), w.coeff)?;
+        v.finite(&k("wash_coeff"), w.wash_coeff)?;
+        v.non_negative(&k("rod_length"), w.rod_length)?;
+        v.finite(&k("mass_coeff"), w.mass_coeff)?;
+        if w.mass_coeff.abs() > 0.1 {
+            return v.fail(&k("mass_coeff"), "must be within ±0.1 rad/(m/s²)");
+        }
+        if w.rod_length > 1.0 {
+            return v.fail(&k("rod_length"), "must be at most 1 m");
+        }
+        if !(0x0C..=0x0F).contains(&w.i2c.address) {
+            return v.fail(
+                &k("i2c.address"),
+                &format!(
+                    "0x{:02X} is not an MLX90393 address (0x0C–0x0F)",
+                    w.i2c.address
+                ),
+            );
+        }
+        if let Some(ch) = w.i2c.mux_channel {
+            if ch > 7 {
+                return v.fail(&k("i2c.mux_channel"), "a TCA9548A has channels 0–7");
+            }
+        }
+        if w.i2c.bus.is_empty() {
+            return v.fail(&k("i2c.bus"), "must name a device, e.g. /dev/i2c-1");
+        }
+        let loc = (w.i2c.bus.as_str(), w.i2c.mux_channel, w.i2c.address);
+        if locations.contains(&loc) {
+            return v.fail(
+                &k("i2c"),
+                "another sensor has the same bus, channel and address",
+            );
+        }
+        locations.push(loc);
+    }
+    Ok(())
 }
 
 impl RotationSpec {

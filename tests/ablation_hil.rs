@@ -25,7 +25,7 @@ fn all_options_beat_the_paper_on_a_four_phase_recording() {
     let offsets: Vec<[f64; 2]> = Vec::new();
     let mut results = Vec::new();
     for v in ["paper", "all-on"] {
-        let cfg = variant_config(&loaded.vehicle, v).unwrap();
+        let cfg = variant_config(&loaded.config, v).unwrap();
         let run = run_records(&cfg, &offsets, &records).unwrap();
         let e = phase_errors(&run, &o);
         // Separable share of the estimates with the blowers on.
@@ -142,7 +142,7 @@ fn wash_term_removes_the_vertical_airflow_error_in_the_joystick_flight() {
     let offsets: Vec<[f64; 2]> = Vec::new();
     let mut rmse = Vec::new();
     for v in ["paper", "wash", "all-on"] {
-        let cfg = variant_config(&loaded.vehicle, v).unwrap();
+        let cfg = variant_config(&loaded.config, v).unwrap();
         let run = run_records(&cfg, &offsets, &records).unwrap();
         let e = phase_errors(&run, &o);
         eprintln!(
@@ -182,9 +182,10 @@ fn wash_term_removes_the_vertical_airflow_error_in_the_joystick_flight() {
     // these 30 s (0.007 with the true, lagged thrusts over the whole flight) against a mean
     // wash of 0.32 m/s and a vertical airflow error of 0.07 m/s. Should the airframe's thrusts differ more (heavier
     // manoeuvres, an off-centre payload), this fails and the filter needs per-rotor thrusts.
-    let cfg = &loaded.vehicle;
+    let cfg = &loaded.config;
     let rotors = whiskerd::model::RotorModel::from_config(cfg).unwrap();
-    let truth = hil::whisker::WhiskerArray::new(cfg, &loaded.scenario.whiskers, 0).unwrap();
+    let truth =
+        hil::whisker::WhiskerArray::new(&loaded.truth, &loaded.truth.whisker_physics, 0).unwrap();
     let n = rotors.len();
     let scale = loaded.scenario.truth.thrust_scale;
     let hover_per_rotor = cfg.vehicle.mass * cfg.vehicle.gravity / n as f64;

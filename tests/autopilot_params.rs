@@ -37,6 +37,10 @@ fn hexa() -> Config {
     .unwrap()
 }
 
+fn truth() -> hil::truth::TruthVehicle {
+    hil::truth::TruthVehicle::hexa_guarded().unwrap()
+}
+
 fn hover() -> Scenario {
     Scenario::from_toml_str(include_str!("../hil/scenarios/hover.toml"), "hover.toml").unwrap()
 }
@@ -62,7 +66,7 @@ async fn read(kind: ProfileKind) -> (AutopilotParams, Vec<(String, Vec<u8>)>, Mo
         }
         tokio::time::sleep(Duration::from_millis(10)).await;
     }
-    let mock = MockBuilder::new(hover(), hexa())
+    let mock = MockBuilder::new(hover(), truth(), hexa())
         .profile(profile(kind))
         .seed(3)
         .max_duration(20.0)
@@ -258,10 +262,10 @@ fn configure_from_the_mock_writes_a_config_check_config_accepts() {
     let dir = std::env::temp_dir().join(format!("whiskerd-configure-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
-    let vehicle = hexa();
-    let truth = VehicleParams::from_config(&vehicle, &hover().truth).unwrap();
+    let vehicle = truth();
+    let truth = VehicleParams::from_truth(&vehicle, &hover().truth).unwrap();
     for kind in [ProfileKind::ArduPilot, ProfileKind::Px4] {
-        let mock = MockBuilder::new(hover(), vehicle.clone())
+        let mock = MockBuilder::new(hover(), vehicle.clone(), hexa())
             .profile(profile(kind))
             .seed(5)
             .max_duration(30.0)

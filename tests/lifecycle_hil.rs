@@ -13,7 +13,7 @@ fn on_the_ground_nothing_is_flagged_valid_and_the_ground_is_no_contact() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let (loaded, records) =
         record_scenario(root.join("hil/scenarios/hover.toml"), None, None).unwrap();
-    let run = run_records(&loaded.vehicle, &[], &records).unwrap();
+    let run = run_records(&loaded.config, &[], &records).unwrap();
     let reports = run.reports();
     let truth_wind = |t: u64| {
         let k = run.truth.partition_point(|s| s.t_us < t);

@@ -25,7 +25,7 @@ fn fly(seed: u64, seconds: f64) -> (Config, Vec<Record>) {
         Some(seconds),
     )
     .unwrap();
-    (loaded.vehicle, records)
+    (loaded.config, records)
 }
 
 #[test]

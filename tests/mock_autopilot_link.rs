@@ -22,6 +22,10 @@ use whiskerd::link::streams::{Autopilot, StreamState};
 use whiskerd::link::task::{spawn, LinkConfig, LinkEvent, LinkHandle};
 use whiskerd::link::InputEvent;
 
+fn truth() -> hil::truth::TruthVehicle {
+    hil::truth::TruthVehicle::hexa_guarded().unwrap()
+}
+
 /// The daemon's link on `udpin:127.0.0.1:0` and a mock autopilot sending to it (as PX4
 /// SITL sends to an offboard computer): the daemon learns its system id from the
 /// autopilot's HEARTBEAT.
@@ -43,7 +47,7 @@ async fn start(profile: Profile) -> (LinkHandle, MockAutopilot, Scenario) {
     .unwrap();
     let scenario =
         Scenario::from_toml_str(include_str!("../hil/scenarios/hover.toml"), "hover.toml").unwrap();
-    let m = MockBuilder::new(scenario.clone(), vehicle)
+    let m = MockBuilder::new(scenario.clone(), truth(), vehicle)
         .profile(profile)
         .seed(11)
         .max_duration(20.0)

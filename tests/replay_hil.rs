@@ -12,7 +12,7 @@ fn replay_of_a_fast_mode_recording_tracks_the_truth() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let (loaded, records) =
         record_scenario(root.join("hil/scenarios/four_phase.toml"), None, Some(35.0)).unwrap();
-    let run = run_records(&loaded.vehicle, &[], &records).unwrap();
+    let run = run_records(&loaded.config, &[], &records).unwrap();
     let reports = run.reports();
     assert!(reports.len() > 340, "{} estimates", reports.len());
     let t_of = |sim_s: f64| {

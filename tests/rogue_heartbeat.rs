@@ -38,7 +38,7 @@ fn a_rogue_heartbeat_heard_first_does_not_capture_the_daemon() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let (loaded, records) =
         record_scenario(root.join("hil/scenarios/hover.toml"), None, Some(15.0)).unwrap();
-    let clean = run_records(&loaded.vehicle, &[], &records).unwrap();
+    let clean = run_records(&loaded.config, &[], &records).unwrap();
     let t0 = records[0].timestamp_us;
     let mut first = vec![rogue(t0, 0)];
     first.extend(records.iter().cloned());
@@ -58,7 +58,7 @@ fn a_rogue_heartbeat_heard_first_does_not_capture_the_daemon() {
         ok(&clean)
     );
     for (name, recs) in [("first", &first), ("every second", &repeated)] {
-        let run = run_records(&loaded.vehicle, &[], recs).unwrap();
+        let run = run_records(&loaded.config, &[], recs).unwrap();
         assert_eq!(ok(&run), ok(&clean), "rogue HEARTBEAT {name}");
         assert!(
             run.reports() == clean.reports(),

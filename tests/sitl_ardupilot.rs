@@ -233,7 +233,7 @@ fn fly(sitl_dir: &std::path::Path, spec: &Spec) -> Flight {
         let loaded = hil::scenario::Scenario::load(root().join(WHISKER_SCENARIO)).unwrap();
         let stop = stop_router.clone();
         Some(std::thread::spawn(move || {
-            hil::sitl::whiskers::run(&opts, &loaded.vehicle, &loaded.scenario.whiskers, stop)
+            hil::sitl::whiskers::run(&opts, &loaded.truth, stop)
         }))
     } else {
         cfg.daemon.autopilot = format!("tcpout:127.0.0.1:{}", sitl.serial_port(1));

@@ -23,14 +23,14 @@ fn rel(a: f64, b: f64) -> f64 {
 }
 
 /// The shipped heave scenario with the truth tables replaced.
-fn scenario(root: &Path, cfg: &Config) -> Scenario {
+fn scenario(root: &Path) -> Scenario {
     let text = std::fs::read_to_string(root.join("hil/scenarios/drag_id_heave.toml")).unwrap();
     let head = &text[..text.find("[truth]").unwrap()];
     let tail = &text[text.find("[sensors]").unwrap()..];
     let mut truth = format!(
         "[truth]\nthrust_scale = {SCALE}\nmu1 = {MU1}\nmu2 = {MU2}\nrotor_drag = {K_RD}\nmotor_time_constant = 0.02\n\n[whiskers]\n"
     );
-    for w in &cfg.whiskers {
+    for w in &hil::truth::TruthVehicle::hexa_guarded().unwrap().whiskers {
         truth += &format!(
             "[[whiskers.sensors]]\nid = {}\ncoeff = {}\n",
             w.id,
@@ -43,14 +43,8 @@ fn scenario(root: &Path, cfg: &Config) -> Scenario {
 
 /// Flies `sc` (until `t_end`, or to its end) into `name` in a fresh temporary directory
 /// `whiskerd-{tag}-{pid}`: the simulator (for its truth), the directory and the recording.
-fn record(
-    tag: &str,
-    name: &str,
-    sc: &Scenario,
-    cfg: &Config,
-    t_end: Option<f64>,
-) -> (Sim, PathBuf, PathBuf) {
-    let mut sim = Sim::new(sc, cfg, None).unwrap();
+fn record(tag: &str, name: &str, sc: &Scenario, t_end: Option<f64>) -> (Sim, PathBuf, PathBuf) {
+    let mut sim = Sim::new(sc, &hil::truth::TruthVehicle::hexa_guarded().unwrap(), None).unwrap();
     let dir = std::env::temp_dir().join(format!("whiskerd-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let tlog = dir.join(name);
@@ -72,8 +66,8 @@ fn sysid_commands_recover_the_simulated_truth_from_a_recording() {
     let cfg_path = root.join("config/hexarotor.toml");
     let cfg = Config::load(&cfg_path).unwrap();
     assert!(rel(cfg.drag.mu1, MU1) > 0.2 && rel(cfg.drag.mu2, MU2) > 0.2);
-    let sc = scenario(&root, &cfg);
-    let (sim, dir, tlog) = record("sysid-rec", "drag_id_heave.tlog", &sc, &cfg, None);
+    let sc = scenario(&root);
+    let (sim, dir, tlog) = record("sysid-rec", "drag_id_heave.tlog", &sc, None);
     let files = [tlog.clone()];
 
     // Thrust scale from the hover and the heave.
@@ -275,13 +269,7 @@ fn sysid_whiskers_identifies_the_rods_mass_loading() {
     }
     let loaded =
         hil::scenario::Scenario::load(root.join("hil/scenarios/lstm_train_joystick.toml")).unwrap();
-    let (sim, dir, tlog) = record(
-        "sysid-mass",
-        "joystick.tlog",
-        &loaded.scenario,
-        &cfg,
-        Some(60.0),
-    );
+    let (sim, dir, tlog) = record("sysid-mass", "joystick.tlog", &loaded.scenario, Some(60.0));
     let written = dir.join("identified.toml");
     let cfg_file = dir.join("config.toml");
     let text = std::fs::read_to_string(&cfg_path)

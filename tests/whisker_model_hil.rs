@@ -30,7 +30,7 @@ fn whisker_model_terms_cut_the_joystick_airflow_error() {
     // The shipped filter (all-on, see `config/hexarotor.toml`), the same with every
     // whisker-model term on whatever the config says, without any (the ablation's own
     // switch), the paper, and the airflow at the fins with the Earth's field alone.
-    let shipped = variant_config(&loaded.vehicle, "all-on").unwrap();
+    let shipped = variant_config(&loaded.config, "all-on").unwrap();
     assert!(shipped.whiskers.iter().all(|w| w.rod_length > 0.0));
     let mut all = shipped.clone();
     all.filter.whisker_model.large_deflection = true;
@@ -42,7 +42,7 @@ fn whisker_model_terms_cut_the_joystick_airflow_error() {
         w.rod_length = s.rod_length;
     }
     earth.filter.whisker_model.earth_field_ned_ut = Some([19.6, -4.9, 47.6]);
-    let paper = variant_config(&loaded.vehicle, "paper").unwrap();
+    let paper = variant_config(&loaded.config, "paper").unwrap();
     let mut rmse = Vec::new();
     for (name, cfg) in [
         ("all terms", &all),
@@ -93,6 +93,7 @@ fn earth_field_term_removes_the_earth_field_from_simulated_chip_readings() {
     use whiskerd::model::{earth_field_chip_ut, field_to_angles};
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let cfg = whiskerd::config::Config::load(root.join("config/hexarotor.toml")).unwrap();
+    let truth = hil::truth::TruthVehicle::hexa_guarded().unwrap();
     let earth = WhiskerTruthParams::default().earth_field_ned_ut;
     let quiet = WhiskerTruthParams {
         noise_ut: 0.0,
@@ -122,8 +123,8 @@ fn earth_field_term_removes_the_earth_field_from_simulated_chip_readings() {
             rotor_thrust: &thrust,
             wind_at_sensor_w: &wind,
         };
-        let mut with = WhiskerArray::new(&cfg, &quiet, 3).unwrap();
-        let mut without = WhiskerArray::new(&cfg, &no_earth, 3).unwrap();
+        let mut with = WhiskerArray::new(&truth, &quiet, 3).unwrap();
+        let mut without = WhiskerArray::new(&truth, &no_earth, 3).unwrap();
         let a = with.settle(&inputs).unwrap().to_vec();
         let b = without.settle(&inputs).unwrap().to_vec();
         for (k, w) in cfg.whiskers.iter().enumerate() {
@@ -167,6 +168,7 @@ fn mass_term_predicts_the_simulated_rods_mass_loading() {
     use whiskerd::model::{field_to_angles, mass_loading_deflection, specific_force_at_b};
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR"));
     let cfg = whiskerd::config::Config::load(root.join("config/hexarotor.toml")).unwrap();
+    let truth = hil::truth::TruthVehicle::hexa_guarded().unwrap();
     let quiet = WhiskerTruthParams {
         noise_ut: 0.0,
         corruption_probability: 0.0,
@@ -189,7 +191,7 @@ fn mass_term_predicts_the_simulated_rods_mass_loading() {
             rotor_thrust: &thrust,
             wind_at_sensor_w: &wind,
         };
-        let mut arr = WhiskerArray::new(&cfg, &quiet, 3).unwrap();
+        let mut arr = WhiskerArray::new(&truth, &quiet, 3).unwrap();
         let out = arr.settle(&inputs).unwrap().to_vec();
         let lambda: Vec<(f64, f64)> = arr
             .sensors()
@@ -302,7 +304,12 @@ fn mass_term_cuts_the_airflow_error_under_a_pull() {
     let sc = Scenario::from_toml_str(&text, &file).unwrap();
     let shipped_cfg = whiskerd::config::Config::load(root.join("config/hexarotor.toml")).unwrap();
     assert!(shipped_cfg.whiskers.iter().all(|w| w.mass_coeff > 0.0));
-    let mut sim = Sim::new(&sc, &shipped_cfg, None).unwrap();
+    let mut sim = Sim::new(
+        &sc,
+        &hil::truth::TruthVehicle::hexa_guarded().unwrap(),
+        None,
+    )
+    .unwrap();
     let records =
         record_to_records(&mut sim, RecordingOptions::for_scenario(&sc), Some(32.0)).unwrap();
     let o = AblationOptions::default();

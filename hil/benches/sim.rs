@@ -8,24 +8,19 @@ use hil::sim::Sim;
 use hil::vehicle::{StillAir, TruthConfig, VehicleParams, VehicleState, MAX_ROTORS};
 use nalgebra::Vector3;
 use std::hint::black_box;
-use whiskerd::config::Config;
 
 fn bench(c: &mut Criterion) {
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/scenarios/four_phase.toml");
     let loaded = Scenario::load(dir).unwrap();
-    let mut sim = Sim::new(&loaded.scenario, &loaded.vehicle, None).unwrap();
+    let mut sim = Sim::new(&loaded.scenario, &loaded.truth, None).unwrap();
     // Into the windy, pulled hover (phase 3).
     sim.run_until(45.0, |_| {});
     c.bench_function("sim_step_four_phase", |b| {
         b.iter(|| black_box(sim.step()));
     });
 
-    let cfg = Config::from_toml_str(
-        include_str!("../../config/hexarotor.toml"),
-        "config/hexarotor.toml",
-    )
-    .unwrap();
-    let p = VehicleParams::from_config(&cfg, &TruthConfig::default()).unwrap();
+    let cfg = hil::truth::TruthVehicle::hexa_guarded().unwrap();
+    let p = VehicleParams::from_truth(&cfg, &TruthConfig::default()).unwrap();
     let mut s = VehicleState::at_rest(Vector3::new(0.0, 0.0, -1.5), 0.0);
     s.rotor_speed[..6].fill(0.6);
     let mut u = [0.0; MAX_ROTORS];

@@ -3,15 +3,13 @@
 //! (more aerodynamic sub-steps).
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use hil::truth::TruthVehicle;
 use hil::whisker::{WhiskerArray, WhiskerInputs, WhiskerTruthParams};
 use nalgebra::{UnitQuaternion, Vector3};
 use std::hint::black_box;
-use whiskerd::config::Config;
-
-const SHIPPED: &str = include_str!("../../config/hexarotor.toml");
 
 fn bench(c: &mut Criterion) {
-    let cfg = Config::from_toml_str(SHIPPED, "hexarotor.toml").unwrap();
+    let cfg = TruthVehicle::hexa_guarded().unwrap();
     for (name, wind) in [
         ("step_1ms_4_sensors", 1.0),
         ("step_1ms_4_sensors_15mps_wind", 15.0),

@@ -1,10 +1,10 @@
 //! The flight controller of the simulated autopilot: position → velocity → attitude → rate
 //! cascade and a mixer, producing per-rotor normalized throttles.
 //!
-//! It knows only the *nominal* vehicle (the config the estimator also reads), never the
-//! truth: thrust curve, mass, inertia, rotor geometry and nominal drag from
-//! `whiskerd::config::Config`. What the truth does differently (thrust-scale error, rotor
-//! drag, wind, a pull) it rejects by feedback, through integrators with anti-windup, just
+//! It knows the vehicle's nameplate — thrust curve, mass, inertia, rotor geometry and drag
+//! of its truth vehicle file ([`crate::truth::TruthVehicle`]) — never a flight's
+//! deviations from it nor the estimator's config. What the flight does differently
+//! (thrust-scale error, rotor drag, wind, a pull) it rejects by feedback, through integrators with anti-windup, just
 //! as an autopilot does.
 //!
 //! Loops (NED / FRD):
@@ -18,10 +18,10 @@
 //!   roll/pitch > thrust > yaw, thrust → throttle through the inverse nominal thrust curve.
 
 use crate::motor;
+use crate::truth::TruthVehicle;
 use crate::vehicle::{RotorArray, MAX_ROTORS};
 use nalgebra::{Matrix3, Matrix4, UnitQuaternion, Vector3, Vector4};
 use serde::{Deserialize, Serialize};
-use whiskerd::config::Config;
 
 /// Controller gains and limits (all optional in a scenario's `[controller]` table).
 #[derive(Debug, Clone, Deserialize, Serialize)]
@@ -206,8 +206,8 @@ pub struct Mixer {
 pub struct MixerError;
 
 impl Mixer {
-    /// The mixer of a vehicle config's rotors.
-    pub fn from_config(cfg: &Config) -> Result<Self, MixerError> {
+    /// The mixer of a vehicle's rotors.
+    pub fn from_config(cfg: &TruthVehicle) -> Result<Self, MixerError> {
         let n = cfg.rotors.len().min(MAX_ROTORS);
         // A is 4 × n; A Aᵀ is 4 × 4: P = Aᵀ (A Aᵀ)⁻¹.
         let col = |i: usize| {
@@ -346,7 +346,7 @@ pub struct FlightController {
 
 impl FlightController {
     /// A controller for the nominal vehicle `cfg`.
-    pub fn new(cfg: &Config, gains: ControllerGains) -> Result<Self, MixerError> {
+    pub fn new(cfg: &TruthVehicle, gains: ControllerGains) -> Result<Self, MixerError> {
         Ok(Self {
             gains,
             mass: cfg.vehicle.mass,

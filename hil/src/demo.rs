@@ -102,11 +102,11 @@ pub fn free_udp_port() -> std::io::Result<u16> {
 /// datagrams come from.
 pub fn prepare(opts: &DemoOptions) -> Result<Demo, DemoError> {
     let loaded = Scenario::load(&opts.scenario)?;
-    let mut world = World::new(&loaded.scenario, &loaded.vehicle, opts.seed)?;
+    let mut world = World::new(&loaded.scenario, &loaded.truth, opts.seed)?;
     let config_path: PathBuf = opts
         .config
         .clone()
-        .unwrap_or_else(|| loaded.vehicle_file.clone());
+        .unwrap_or_else(|| loaded.config_file.clone());
     let mut cfg = Config::load(&config_path)?;
     let port = free_udp_port()?;
     let d = &mut cfg.daemon;
@@ -140,7 +140,7 @@ pub fn prepare(opts: &DemoOptions) -> Result<Demo, DemoError> {
     if opts.truth {
         mc.options.truth_rate_hz = Some(loaded.scenario.sensors.truth_rate());
     }
-    let mock = MockAutopilot::start(mc, world, &loaded.vehicle)?;
+    let mock = MockAutopilot::start(mc, world, &loaded.truth)?;
     Ok(Demo {
         mock,
         config: cfg,

@@ -20,6 +20,7 @@ pub mod sim;
 pub mod sitl;
 pub mod touch;
 pub mod trajectory;
+pub mod truth;
 pub mod vehicle;
 pub mod whisker;
 pub mod wind;

@@ -295,7 +295,7 @@ pub fn record_scenario(
     ScenarioRecordingError,
 > {
     let loaded = Scenario::load(path)?;
-    let mut sim = Sim::new(&loaded.scenario, &loaded.vehicle, seed)?;
+    let mut sim = Sim::new(&loaded.scenario, &loaded.truth, seed)?;
     let records = record_to_records(
         &mut sim,
         RecordingOptions::for_scenario(&loaded.scenario),

@@ -1,6 +1,9 @@
-//! Scenario files (`hil/scenarios/*.toml`): which vehicle, how the truth differs from its
-//! config, the wind, the touch, the trajectory and the sensor rates of one simulated
-//! flight.
+//! Scenario files (`hil/scenarios/*.toml`): which truth vehicle flies, the config the
+//! estimator is given, how this flight's vehicle differs from its truth vehicle, the wind,
+//! the touch, the trajectory and the sensor rates of one simulated flight.
+//!
+//! The truth vehicle ([`crate::truth::TruthVehicle`], `hil/vehicles/*.toml`) is all the
+//! world knows of the vehicle; the estimator's config is loaded for the estimator alone.
 //!
 //! Parsing uses serde with `deny_unknown_fields` everywhere, so a misspelt key is an error
 //! that names it; [`Scenario::validate`] then checks every value and names the offending
@@ -9,7 +12,8 @@
 //!
 //! ```toml
 //! name = "hover"
-//! vehicle = "config/hexarotor.toml"   # relative to the repository root
+//! truth_vehicle = "hil/vehicles/hexa_guarded.toml"   # relative to the repository root
+//! config = "config/hexarotor.toml"                   # what the estimator is given
 //! seed = 1
 //! [truth]
 //! thrust_scale = 0.9
@@ -28,6 +32,7 @@ use crate::imu::ImuConfig;
 use crate::odometry::OdometryConfig;
 use crate::touch::TouchSpec;
 use crate::trajectory::TrajectoryConfig;
+use crate::truth::{TruthVehicle, TruthVehicleError};
 use crate::vehicle::TruthConfig;
 use crate::whisker::{WhiskerError, WhiskerTruthParams};
 use crate::wind::WindSource;
@@ -64,19 +69,24 @@ pub enum ScenarioError {
         /// What is wrong.
         message: String,
     },
-    /// The vehicle config named by the scenario was not found.
+    /// A file named by the scenario was not found.
     #[error(
-        "{file}: key `vehicle`: {path} not found relative to the scenario or any parent directory"
+        "{file}: key `{key}`: {path} not found relative to the scenario or any parent directory"
     )]
-    VehicleNotFound {
+    NotFound {
         /// The scenario file.
         file: PathBuf,
+        /// The key that names it (`config`, `truth_vehicle`).
+        key: &'static str,
         /// The path as written.
         path: PathBuf,
     },
-    /// The vehicle config is invalid.
+    /// The estimator's config is invalid.
     #[error(transparent)]
-    Vehicle(#[from] ConfigError),
+    Config(#[from] ConfigError),
+    /// The truth vehicle is invalid.
+    #[error(transparent)]
+    TruthVehicle(#[from] TruthVehicleError),
 }
 
 /// Integration settings (`[sim]`).
@@ -137,15 +147,19 @@ pub struct Scenario {
     /// What the flight is for.
     #[serde(default)]
     pub description: String,
-    /// Vehicle config path, relative to the repository root (or absolute).
-    pub vehicle: PathBuf,
+    /// The truth vehicle file: what the simulated vehicle really is (relative to the
+    /// repository root, or absolute).
+    pub truth_vehicle: PathBuf,
+    /// The config the estimator is given (relative to the repository root, or absolute);
+    /// never read by the simulated world.
+    pub config: PathBuf,
     /// Seed of every random process (overridable from the command line).
     #[serde(default)]
     pub seed: u64,
     /// Integration settings.
     #[serde(default)]
     pub sim: SimConfig,
-    /// How the truth vehicle differs from its config.
+    /// How this flight's vehicle differs from its truth vehicle.
     #[serde(default)]
     pub truth: TruthConfig,
     /// Flight-controller gains.
@@ -162,22 +176,27 @@ pub struct Scenario {
     /// Sensor settings.
     #[serde(default)]
     pub sensors: SensorsConfig,
-    /// Truth parameters of the whisker sensors (see [`crate::whisker::params`]).
+    /// Whisker truth parameters for this flight (see [`crate::whisker::params`]): when
+    /// given, they replace the truth vehicle's `[whisker_physics]` as a whole.
     #[serde(default)]
-    pub whiskers: WhiskerTruthParams,
+    pub whiskers: Option<WhiskerTruthParams>,
 }
 
-/// A scenario with its vehicle config loaded.
+/// A scenario with its truth vehicle and the estimator's config loaded.
 #[derive(Debug, Clone)]
 pub struct LoadedScenario {
     /// The scenario.
     pub scenario: Scenario,
-    /// The vehicle config it names.
-    pub vehicle: Config,
+    /// The truth vehicle it names, with the scenario's `[whiskers]` applied.
+    pub truth: TruthVehicle,
+    /// The config the estimator is given.
+    pub config: Config,
     /// Where the scenario was read from.
     pub file: PathBuf,
-    /// Where the vehicle config was read from.
-    pub vehicle_file: PathBuf,
+    /// Where the truth vehicle was read from.
+    pub truth_file: PathBuf,
+    /// Where the estimator's config was read from.
+    pub config_file: PathBuf,
 }
 
 impl Scenario {
@@ -197,7 +216,7 @@ impl Scenario {
         Ok(s)
     }
 
-    /// Reads a scenario and the vehicle config it names.
+    /// Reads a scenario, the truth vehicle and the estimator's config it names.
     pub fn load(path: impl AsRef<Path>) -> Result<LoadedScenario, ScenarioError> {
         let path = path.as_ref();
         let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Io {
@@ -205,50 +224,33 @@ impl Scenario {
             source,
         })?;
         let scenario = Self::from_toml_str(&text, path)?;
-        let vehicle_file = scenario.resolve_vehicle(path)?;
-        let vehicle = Config::load(&vehicle_file)?;
-        Ok(LoadedScenario {
-            scenario,
-            vehicle,
-            file: path.to_path_buf(),
-            vehicle_file,
-        })
-    }
-
-    /// Finds the vehicle config: absolute as written, else relative to the first
-    /// directory, from the scenario's own upwards, that contains it (so
-    /// `config/hexarotor.toml` resolves from `hil/scenarios/x.toml` to the repo root).
-    pub fn resolve_vehicle(&self, scenario_file: &Path) -> Result<PathBuf, ScenarioError> {
-        if self.vehicle.is_absolute() {
-            return if self.vehicle.exists() {
-                Ok(self.vehicle.clone())
-            } else {
-                Err(ScenarioError::VehicleNotFound {
-                    file: scenario_file.to_path_buf(),
-                    path: self.vehicle.clone(),
-                })
-            };
+        let truth_file = resolve(path, "truth_vehicle", &scenario.truth_vehicle)?;
+        let config_file = resolve(path, "config", &scenario.config)?;
+        let mut truth = TruthVehicle::load(&truth_file)?;
+        if let Some(w) = &scenario.whiskers {
+            truth.whisker_physics = w.clone();
         }
-        let start = scenario_file
-            .parent()
-            .map(|p| {
-                if p.as_os_str().is_empty() {
-                    Path::new(".")
-                } else {
-                    p
-                }
-            })
-            .unwrap_or(Path::new("."));
-        let start = start.canonicalize().unwrap_or_else(|_| start.to_path_buf());
-        for dir in start.ancestors() {
-            let c = dir.join(&self.vehicle);
-            if c.is_file() {
-                return Ok(c);
+        for o in &truth.whisker_physics.sensors {
+            if !truth.whiskers.iter().any(|w| w.id == o.id) {
+                return Err(ScenarioError::Invalid {
+                    file: path.to_path_buf(),
+                    key: "whiskers.sensors.id".into(),
+                    message: format!(
+                        "no whisker with id {} on the truth vehicle {}",
+                        o.id,
+                        truth_file.display()
+                    ),
+                });
             }
         }
-        Err(ScenarioError::VehicleNotFound {
-            file: scenario_file.to_path_buf(),
-            path: self.vehicle.clone(),
+        let config = Config::load(&config_file)?;
+        Ok(LoadedScenario {
+            scenario,
+            truth,
+            config,
+            file: path.to_path_buf(),
+            truth_file,
+            config_file,
         })
     }
 
@@ -306,10 +308,12 @@ impl Scenario {
                 format!("must be within (0, sim.rate_hz], got {wr}"),
             ));
         }
-        self.whiskers.validate().map_err(|e| match e {
-            WhiskerError::Param { key, message } => (format!("whiskers.{key}"), message),
-            other => ("whiskers".to_string(), other.to_string()),
-        })?;
+        if let Some(w) = &self.whiskers {
+            w.validate().map_err(|e| match e {
+                WhiskerError::Param { key, message } => (format!("whiskers.{key}"), message),
+                other => ("whiskers".to_string(), other.to_string()),
+            })?;
+        }
         let tr = self.sensors.truth_rate();
         if !(tr.is_finite() && tr >= 50.0 && tr <= s.rate_hz) {
             return Err((
@@ -321,13 +325,52 @@ impl Scenario {
     }
 }
 
+/// Finds a file a scenario names under `key`: absolute as written, else relative to the
+/// first directory, from the scenario's own upwards, that contains it (so
+/// `config/hexarotor.toml` resolves from `hil/scenarios/x.toml` to the repository root).
+pub fn resolve(
+    scenario_file: &Path,
+    key: &'static str,
+    path: &Path,
+) -> Result<PathBuf, ScenarioError> {
+    let not_found = || ScenarioError::NotFound {
+        file: scenario_file.to_path_buf(),
+        key,
+        path: path.to_path_buf(),
+    };
+    if path.is_absolute() {
+        return if path.is_file() {
+            Ok(path.to_path_buf())
+        } else {
+            Err(not_found())
+        };
+    }
+    let start = scenario_file
+        .parent()
+        .map(|p| {
+            if p.as_os_str().is_empty() {
+                Path::new(".")
+            } else {
+                p
+            }
+        })
+        .unwrap_or(Path::new("."));
+    let start = start.canonicalize().unwrap_or_else(|_| start.to_path_buf());
+    start
+        .ancestors()
+        .map(|dir| dir.join(path))
+        .find(|c| c.is_file())
+        .ok_or_else(not_found)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     const MINIMAL: &str = r#"
 name = "t"
-vehicle = "config/hexarotor.toml"
+truth_vehicle = "hil/vehicles/hexa_guarded.toml"
+config = "config/hexarotor.toml"
 [trajectory]
 [[trajectory.execute]]
 kind = "hover"
@@ -339,7 +382,7 @@ duration = 2.0
         let s = Scenario::from_toml_str(MINIMAL, "t.toml").unwrap();
         assert_eq!(s.sim.rate_hz, 1000.0);
         assert_eq!(s.truth.thrust_scale, 1.0);
-        assert!(s.truth.rotor_drag > 0.0);
+        assert_eq!(s.truth.rotor_drag, None);
         assert_eq!(s.sensors.imu.rate_hz, 200.0);
         assert_eq!(s.sensors.truth_rate(), 50.0);
     }
@@ -418,16 +461,15 @@ duration = 2.0
     }
 
     #[test]
-    fn vehicle_resolves_from_scenario_directory_upwards() {
+    fn files_resolve_from_scenario_directory_upwards() {
         let s = Scenario::from_toml_str(MINIMAL, "t.toml").unwrap();
         let here = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/x.toml");
-        let p = s.resolve_vehicle(&here).unwrap();
+        let p = resolve(&here, "config", &s.config).unwrap();
         assert!(p.ends_with("config/hexarotor.toml") && p.is_file());
-        let mut s2 = s.clone();
-        s2.vehicle = PathBuf::from("config/nope.toml");
-        assert!(matches!(
-            s2.resolve_vehicle(&here),
-            Err(ScenarioError::VehicleNotFound { .. })
-        ));
+        let p = resolve(&here, "truth_vehicle", &s.truth_vehicle).unwrap();
+        assert!(p.ends_with("hil/vehicles/hexa_guarded.toml") && p.is_file());
+        let e = resolve(&here, "config", Path::new("config/nope.toml")).unwrap_err();
+        assert!(matches!(e, ScenarioError::NotFound { key: "config", .. }));
+        assert!(e.to_string().contains("key `config`"), "{e}");
     }
 }

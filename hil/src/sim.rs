@@ -21,7 +21,7 @@
 //! use hil::scenario::Scenario;
 //! use hil::sim::Sim;
 //! let loaded = Scenario::load("hil/scenarios/hover.toml").unwrap();
-//! let mut sim = Sim::new(&loaded.scenario, &loaded.vehicle, None).unwrap();
+//! let mut sim = Sim::new(&loaded.scenario, &loaded.truth, None).unwrap();
 //! while !sim.finished() {
 //!     let out = sim.step();
 //!     if let Some(imu) = out.imu { /* HIGHRES_IMU */ let _ = imu; }
@@ -38,13 +38,13 @@ use crate::rng::SimRng;
 use crate::scenario::Scenario;
 use crate::touch::{TouchField, TouchSpec};
 use crate::trajectory::{Phase, TrajectoryGenerator};
+use crate::truth::TruthVehicle;
 use crate::vehicle::{
     Evaluation, ParamError, RotorArray, Surroundings, VehicleParams, VehicleState, MAX_ROTORS,
 };
 use crate::whisker::{WhiskerArray, WhiskerError, WhiskerInputs, WhiskerTruth};
 use crate::wind::{WindField, WindSource};
 use nalgebra::{UnitQuaternion, Vector3};
-use whiskerd::config::Config;
 
 /// Why a simulation could not be set up.
 #[derive(Debug, thiserror::Error)]
@@ -211,14 +211,19 @@ pub struct Sim {
 }
 
 impl Sim {
-    /// A world for `scenario` flying `vehicle` (the config the scenario names); `seed`
-    /// overrides the scenario's seed.
-    pub fn new(scenario: &Scenario, vehicle: &Config, seed: Option<u64>) -> Result<Self, SimError> {
+    /// A world for `scenario` flying the truth vehicle `vehicle` (whisker physics: the
+    /// scenario's `[whiskers]` if given, else the vehicle's); `seed` overrides the
+    /// scenario's seed.
+    pub fn new(
+        scenario: &Scenario,
+        vehicle: &TruthVehicle,
+        seed: Option<u64>,
+    ) -> Result<Self, SimError> {
         scenario
             .validate()
             .map_err(|(k, m)| SimError::Scenario(k, m))?;
         let seed = seed.unwrap_or(scenario.seed);
-        let params = VehicleParams::from_config(vehicle, &scenario.truth)?;
+        let params = VehicleParams::from_truth(vehicle, &scenario.truth)?;
         let controller = FlightController::new(vehicle, scenario.controller.clone())?;
         let trajectory = TrajectoryGenerator::new(&scenario.trajectory, seed);
         let dt = 1.0 / scenario.sim.rate_hz;
@@ -236,7 +241,11 @@ impl Sim {
         } else {
             // The whisker streams are derived from the world seed but kept apart from it.
             let wseed = SimRng::stream(seed, "whiskers").next_u64();
-            Some(WhiskerArray::new(vehicle, &scenario.whiskers, wseed)?)
+            let physics = scenario
+                .whiskers
+                .as_ref()
+                .unwrap_or(&vehicle.whisker_physics);
+            Some(WhiskerArray::new(vehicle, physics, wseed)?)
         };
         let mut channels = [0u8; MAX_ROTORS];
         for (i, r) in vehicle.rotors.iter().enumerate().take(MAX_ROTORS) {

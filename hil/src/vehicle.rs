@@ -17,15 +17,16 @@
 //! rotor's thrust, each with the local airflow (the wind sampled at the point, minus the
 //! point's velocity `v + R (ω × r)`) at each RK4 stage; `s_i = ±1` is the reaction-torque
 //! sign of the rotor's spin. The truth parameters come
-//! from the vehicle config (`whiskerd::config::Config`) with a scenario's `[truth]`
-//! overrides applied, so the simulated vehicle can differ from what the controller and the
-//! estimator believe (thrust-curve error, drag coefficients, rotor drag, motor lag).
+//! from a truth vehicle file ([`crate::truth::TruthVehicle`]) with a scenario's `[truth]`
+//! overrides applied; the estimator's config is never read, so the simulated vehicle
+//! differs from what the estimator believes wherever the two files differ.
 
 use crate::aero::{default_drag_points, AeroForce, AeroParams, FrameState};
 use crate::motor;
+use crate::truth::TruthVehicle;
 use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
-use whiskerd::config::{Config, Spin};
+use whiskerd::config::Spin;
 
 /// The largest number of rotors the simulator supports (fixed-size arrays, no allocation
 /// in the integration loop).
@@ -34,56 +35,42 @@ pub const MAX_ROTORS: usize = 12;
 /// Per-rotor fixed-size array.
 pub type RotorArray = [f64; MAX_ROTORS];
 
-/// A scenario's `[truth]` table: how the simulated vehicle differs from the vehicle config.
-/// Every field is optional; the defaults are the config's values (or the stated default).
+/// A scenario's `[truth]` table: how this flight's vehicle differs from its truth vehicle
+/// file (a battery that sags, a heavier payload, another drag). Every field is optional;
+/// the defaults are the truth vehicle's values.
 #[derive(Debug, Clone, Deserialize, Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct TruthConfig {
-    /// Real thrust = `thrust_scale` × the config's thrust curve (e.g. 0.9 for a 10 %
-    /// thrust-curve error). Default 1.
+    /// Real thrust = `thrust_scale` × the truth vehicle's thrust curve (e.g. 0.9: 10 % less
+    /// than its nameplate). Default 1.
     #[serde(default = "one")]
     pub thrust_scale: f64,
-    /// Thrust-curve shape factor f of the real rotors. Default: the config's.
+    /// Thrust-curve shape factor f of the rotors. Default: the truth vehicle's.
     pub thrust_model_factor: Option<f64>,
-    /// Real yaw reaction torque = `yaw_torque_scale` × the config's. Default 1.
+    /// Yaw reaction torque = `yaw_torque_scale` × the truth vehicle's. Default 1.
     #[serde(default = "one")]
     pub yaw_torque_scale: f64,
-    /// Isotropic drag μ1 of the real airframe [N/(m/s)]. Default: the config's.
+    /// Isotropic drag μ1 [N/(m/s)]. Default: the truth vehicle's `[drag]`.
     pub mu1: Option<f64>,
-    /// Isotropic drag μ2 of the real airframe [N/(m/s)²]. Default: the config's.
+    /// Isotropic drag μ2 [N/(m/s)²]. Default: the truth vehicle's `[drag]`.
     pub mu2: Option<f64>,
-    /// Rotor-drag coefficient k_rd [s/m] (see [`crate::aero`]). Default 0.01: at hover
-    /// thrust this is PX4's MCOEF ≈ 0.1 /s.
-    #[serde(default = "default_rotor_drag")]
-    pub rotor_drag: f64,
-    /// Share of the isotropic drag (μ1, μ2) that acts on the central body [-]; the rest is
-    /// split equally over the rotor units at their hubs (see [`crate::aero`]). Default 0.4:
-    /// of a guarded hexarotor's frontal area the central body (battery, electronics, top
-    /// plate) is about two fifths, the six motor/arm/guard/propeller units the rest. 1 puts
-    /// all isotropic drag at the CoM.
-    #[serde(default = "default_body_drag_share")]
-    pub body_drag_share: f64,
-    /// Motor (rotor speed) time constant τ_m [s]. Default 0.02 s.
-    #[serde(default = "default_motor_tau")]
-    pub motor_time_constant: f64,
-    /// Real mass [kg]. Default: the config's.
+    /// Rotor-drag coefficient k_rd [s/m] (see [`crate::aero`]). Default: the truth
+    /// vehicle's `[drag] rotor_drag_coeff`.
+    pub rotor_drag: Option<f64>,
+    /// Share of the isotropic drag acting on the central body [-]. Default: the truth
+    /// vehicle's `[airframe]`.
+    pub body_drag_share: Option<f64>,
+    /// Motor time constant τ_m [s]. Default: the truth vehicle's `[airframe]`.
+    pub motor_time_constant: Option<f64>,
+    /// Mass [kg]. Default: the truth vehicle's.
     pub mass: Option<f64>,
-    /// Real inertia = `inertia_scale` × the config's. Default 1.
+    /// Inertia = `inertia_scale` × the truth vehicle's. Default 1.
     #[serde(default = "one")]
     pub inertia_scale: f64,
 }
 
 fn one() -> f64 {
     1.0
-}
-fn default_rotor_drag() -> f64 {
-    0.01
-}
-fn default_motor_tau() -> f64 {
-    0.02
-}
-fn default_body_drag_share() -> f64 {
-    0.4
 }
 
 impl Default for TruthConfig {
@@ -94,9 +81,9 @@ impl Default for TruthConfig {
             yaw_torque_scale: 1.0,
             mu1: None,
             mu2: None,
-            rotor_drag: default_rotor_drag(),
-            body_drag_share: default_body_drag_share(),
-            motor_time_constant: default_motor_tau(),
+            rotor_drag: None,
+            body_drag_share: None,
+            motor_time_constant: None,
             mass: None,
             inertia_scale: 1.0,
         }
@@ -142,14 +129,20 @@ impl TruthConfig {
         if let Some(x) = self.mu2 {
             nonneg("mu2", x)?;
         }
-        nonneg("rotor_drag", self.rotor_drag)?;
-        if !(self.body_drag_share.is_finite() && (0.0..=1.0).contains(&self.body_drag_share)) {
-            return Err((
-                "truth.body_drag_share".into(),
-                format!("must be within [0, 1], got {}", self.body_drag_share),
-            ));
+        if let Some(x) = self.rotor_drag {
+            nonneg("rotor_drag", x)?;
         }
-        pos("motor_time_constant", self.motor_time_constant)?;
+        if let Some(x) = self.body_drag_share {
+            if !(x.is_finite() && (0.0..=1.0).contains(&x)) {
+                return Err((
+                    "truth.body_drag_share".into(),
+                    format!("must be within [0, 1], got {x}"),
+                ));
+            }
+        }
+        if let Some(x) = self.motor_time_constant {
+            pos("motor_time_constant", x)?;
+        }
         if let Some(m) = self.mass {
             pos("mass", m)?;
         }
@@ -203,8 +196,8 @@ pub struct ParamError {
 }
 
 impl VehicleParams {
-    /// The truth vehicle: `cfg` with the `truth` overrides.
-    pub fn from_config(cfg: &Config, truth: &TruthConfig) -> Result<Self, ParamError> {
+    /// The simulated vehicle: the truth vehicle `cfg` with a scenario's `truth` overrides.
+    pub fn from_truth(cfg: &TruthVehicle, truth: &TruthConfig) -> Result<Self, ParamError> {
         truth
             .validate()
             .map_err(|(key, message)| ParamError { key, message })?;
@@ -234,7 +227,9 @@ impl VehicleParams {
                 yaw_torque_coeff: r.yaw_torque_coeff * truth.yaw_torque_scale,
                 thrust_max: r.thrust_max * truth.thrust_scale,
                 curve_factor: truth.thrust_model_factor.unwrap_or(r.thrust_model_factor),
-                time_constant: truth.motor_time_constant,
+                time_constant: truth
+                    .motor_time_constant
+                    .unwrap_or(cfg.airframe.motor_time_constant),
             })
             .collect();
         let hubs: Vec<Vector3<f64>> = rotors.iter().map(|r| r.position_b).collect();
@@ -247,8 +242,13 @@ impl VehicleParams {
             aero: AeroParams {
                 mu1: truth.mu1.unwrap_or(cfg.drag.mu1),
                 mu2: truth.mu2.unwrap_or(cfg.drag.mu2),
-                k_rotor_drag: truth.rotor_drag,
-                drag_points: default_drag_points(&hubs, truth.body_drag_share),
+                k_rotor_drag: truth.rotor_drag.unwrap_or(cfg.drag.rotor_drag_coeff),
+                drag_points: default_drag_points(
+                    &hubs,
+                    truth
+                        .body_drag_share
+                        .unwrap_or(cfg.airframe.body_drag_share),
+                ),
             },
         })
     }
@@ -489,10 +489,11 @@ impl VehicleParams {
 pub(crate) mod tests {
     use super::*;
 
-    pub(crate) fn shipped_config() -> Config {
-        Config::from_toml_str(
-            include_str!("../../config/hexarotor.toml"),
-            "config/hexarotor.toml",
+    /// The project's simulated hexarotor (`hil/vehicles/hexa_guarded.toml`).
+    pub(crate) fn shipped_config() -> TruthVehicle {
+        TruthVehicle::from_toml_str(
+            include_str!("../vehicles/hexa_guarded.toml"),
+            "hil/vehicles/hexa_guarded.toml",
         )
         .unwrap()
     }
@@ -525,7 +526,7 @@ pub(crate) mod tests {
     #[test]
     fn shipped_vehicle_params_and_overrides() {
         let cfg = shipped_config();
-        let p = VehicleParams::from_config(&cfg, &TruthConfig::default()).unwrap();
+        let p = VehicleParams::from_truth(&cfg, &TruthConfig::default()).unwrap();
         assert_eq!(p.n_rotors(), 6);
         assert_eq!(p.mass, 1.31);
         assert_eq!(p.rotors[0].thrust_max, 5.5);
@@ -536,15 +537,15 @@ pub(crate) mod tests {
             mu1: Some(0.3),
             ..TruthConfig::default()
         };
-        let p = VehicleParams::from_config(&cfg, &t).unwrap();
+        let p = VehicleParams::from_truth(&cfg, &t).unwrap();
         assert!((p.rotors[3].thrust_max - 4.95).abs() < 1e-12);
         assert_eq!(p.aero.mu1, 0.3);
         assert_eq!(p.aero.mu2, 0.07);
         let bad = TruthConfig {
-            motor_time_constant: 0.0,
+            motor_time_constant: Some(0.0),
             ..TruthConfig::default()
         };
-        let e = VehicleParams::from_config(&cfg, &bad).unwrap_err();
+        let e = VehicleParams::from_truth(&cfg, &bad).unwrap_err();
         assert_eq!(e.key, "truth.motor_time_constant");
     }
 
@@ -553,7 +554,7 @@ pub(crate) mod tests {
         // With the hover throttle of the truth curve on every rotor and rotors spun up,
         // the vehicle neither accelerates nor rotates (yaw torques of the Hexa X cancel).
         let cfg = shipped_config();
-        let p = VehicleParams::from_config(&cfg, &TruthConfig::default()).unwrap();
+        let p = VehicleParams::from_truth(&cfg, &TruthConfig::default()).unwrap();
         let w = p.mass * p.gravity;
         let x = w / (6.0 * 5.5);
         let u_h = motor::thrust_curve_inverse(x, 0.5);
@@ -589,7 +590,7 @@ pub(crate) mod tests {
         // moment (centre of pressure at the CoM) and the rotor drag at the hubs, 3 cm above
         // the CoM, pitches the nose down: τ_y = −0.03 · k_rd T 3 m/s, and J ω̇ = τ.
         let cfg = shipped_config();
-        let p = VehicleParams::from_config(&cfg, &TruthConfig::default()).unwrap();
+        let p = VehicleParams::from_truth(&cfg, &TruthConfig::default()).unwrap();
         let w = p.mass * p.gravity;
         let x = w / (6.0 * 5.5);
         let mut s = VehicleState::at_rest(Vector3::new(0.0, 0.0, -2.0), 0.0);
@@ -614,7 +615,7 @@ pub(crate) mod tests {
         // Motor 1 sits on the right arm (+y): more thrust there rolls left (negative
         // roll torque about x_FRD); CW rotor 1 alone yaws the vehicle negative.
         let cfg = shipped_config();
-        let p = VehicleParams::from_config(&cfg, &TruthConfig::default()).unwrap();
+        let p = VehicleParams::from_truth(&cfg, &TruthConfig::default()).unwrap();
         let mut s = VehicleState::at_rest(Vector3::zeros(), 0.0);
         s.rotor_speed[0] = 0.5;
         let e = p.evaluate(0.0, &s, &[0.0; MAX_ROTORS], &StillAir);
@@ -635,10 +636,10 @@ pub(crate) mod tests {
         let cfg = shipped_config();
         let truth = TruthConfig {
             thrust_scale: 0.9,
-            motor_time_constant: 0.05,
+            motor_time_constant: Some(0.05),
             ..TruthConfig::default()
         };
-        let p = VehicleParams::from_config(&cfg, &truth).unwrap();
+        let p = VehicleParams::from_truth(&cfg, &truth).unwrap();
         let mut s = VehicleState::at_rest(Vector3::zeros(), 0.0);
         let mut u = [0.0; MAX_ROTORS];
         u[0] = 0.6;
@@ -679,7 +680,7 @@ pub(crate) mod tests {
             [0.002, 0.018, 0.0015],
             [-0.001, 0.0015, 0.027],
         ];
-        let mut p = VehicleParams::from_config(&cfg, &TruthConfig::default()).unwrap();
+        let mut p = VehicleParams::from_truth(&cfg, &TruthConfig::default()).unwrap();
         p.gravity = 0.0;
         p.aero = AeroParams {
             mu1: 0.0,
@@ -720,7 +721,7 @@ pub(crate) mod tests {
         // A constant 2 N push with no gravity and rotors off: the vehicle reaches the
         // speed where μ1 v + μ2 v² = F.
         let cfg = shipped_config();
-        let mut p = VehicleParams::from_config(&cfg, &TruthConfig::default()).unwrap();
+        let mut p = VehicleParams::from_truth(&cfg, &TruthConfig::default()).unwrap();
         p.gravity = 0.0;
         let f = 2.0;
         let dir = Vector3::new(0.6, 0.0, 0.8);
@@ -745,7 +746,7 @@ pub(crate) mod tests {
     fn rk4_is_fourth_order() {
         // Error against a fine reference shrinks 16× per halving of the step.
         let cfg = shipped_config();
-        let p = VehicleParams::from_config(&cfg, &TruthConfig::default()).unwrap();
+        let p = VehicleParams::from_truth(&cfg, &TruthConfig::default()).unwrap();
         let mut u = [0.0; MAX_ROTORS];
         for (i, x) in u.iter_mut().enumerate().take(6) {
             *x = 0.55 + 0.05 * i as f64;

@@ -15,15 +15,10 @@ use hil::scenario::Scenario;
 use hil::sim::Truth;
 use mavlink::{MavConnection, Message};
 use nalgebra::{UnitQuaternion, Vector3};
-use whiskerd::config::Config;
 use whiskerd::dialect::*;
 
-fn vehicle() -> Config {
-    Config::from_toml_str(
-        include_str!("../../config/hexarotor.toml"),
-        "config/hexarotor.toml",
-    )
-    .unwrap()
+fn truth() -> hil::truth::TruthVehicle {
+    hil::truth::TruthVehicle::hexa_guarded().unwrap()
 }
 
 /// The repository's hover scenario, cut to `max_duration` seconds.
@@ -36,7 +31,7 @@ fn scenario(max_duration: f64) -> Scenario {
 }
 
 fn start_with(cfg: impl FnOnce(&mut MockConfig), peer: &Peer, dur: f64) -> MockAutopilot {
-    let v = vehicle();
+    let v = truth();
     let world = World::new(&scenario(dur), &v, None).unwrap();
     let mut c = MockConfig::new(peer.endpoint(), Profile::px4());
     cfg(&mut c);
@@ -408,7 +403,7 @@ fn records_what_it_receives_and_answers_timesync() {
 
 #[test]
 fn whisker_bridge_publishes_quantised_plausible_readings() {
-    let v = vehicle();
+    let v = truth();
     let sc = scenario(6.0);
     let world = World::new(&sc, &v, None).unwrap();
     let rest: Vec<f64> = world
@@ -594,7 +589,7 @@ fn px4_values_match_the_truth_within_odometry_noise() {
             _ => None,
         })
         .unwrap();
-    let v = vehicle();
+    let v = truth();
     for r in &v.rotors {
         let pwm = [
             servo.servo1_raw,
@@ -661,7 +656,7 @@ fn ardupilot_attitude_euler_matches_truth_quaternion() {
 
 #[test]
 fn tcp_server_streams_and_acks() {
-    let v = vehicle();
+    let v = truth();
     let world = World::new(&scenario(6.0), &v, None).unwrap();
     let mut c = MockConfig::new("tcpin:127.0.0.1:0".parse().unwrap(), Profile::px4());
     c.options.system_id = 7;

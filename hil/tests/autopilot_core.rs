@@ -9,15 +9,10 @@ use hil::autopilot::profile::ids;
 use hil::autopilot::{AutopilotCore, AutopilotOptions, Profile, World};
 use hil::scenario::Scenario;
 use mavlink::{MavHeader, Message};
-use whiskerd::config::Config;
 use whiskerd::dialect::*;
 
 fn world(max_duration: f64) -> World {
-    let v = Config::from_toml_str(
-        include_str!("../../config/hexarotor.toml"),
-        "config/hexarotor.toml",
-    )
-    .unwrap();
+    let v = hil::truth::TruthVehicle::hexa_guarded().unwrap();
     let text = format!(
         "{}\n[sim]\nmax_duration = {max_duration}\n",
         include_str!("../scenarios/hover.toml")

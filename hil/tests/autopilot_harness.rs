@@ -24,6 +24,10 @@ fn vehicle() -> Config {
     .unwrap()
 }
 
+fn truth() -> hil::truth::TruthVehicle {
+    hil::truth::TruthVehicle::hexa_guarded().unwrap()
+}
+
 fn hover() -> Scenario {
     Scenario::from_toml_str(include_str!("../scenarios/hover.toml"), "hover.toml").unwrap()
 }
@@ -98,7 +102,7 @@ fn assert_set_interval_ack(h: &Heard, result: MavResult) {
 
 #[test]
 fn px4_quiet_request_ack_then_stream_at_the_requested_rate() {
-    let mock = MockBuilder::new(hover(), vehicle())
+    let mock = MockBuilder::new(hover(), truth(), vehicle())
         .profile(Profile::px4().quiet())
         .max_duration(12.0)
         .start()
@@ -166,7 +170,7 @@ fn px4_quiet_request_ack_then_stream_at_the_requested_rate() {
 
 #[test]
 fn stop_stream_silences_one_stream_until_resumed() {
-    let mock = MockBuilder::new(hover(), vehicle())
+    let mock = MockBuilder::new(hover(), truth(), vehicle())
         .bridge(true)
         .max_duration(12.0)
         .start()
@@ -229,7 +233,7 @@ fn stop_stream_silences_one_stream_until_resumed() {
 
 #[test]
 fn touch_and_wind_on_command_reach_the_truth() {
-    let mock = MockBuilder::new(hover(), vehicle())
+    let mock = MockBuilder::new(hover(), truth(), vehicle())
         .truth_stream(50.0)
         .seed(3)
         .max_duration(12.0)
@@ -331,7 +335,7 @@ fn touch_and_wind_on_command_reach_the_truth() {
 
 #[tokio::test]
 async fn records_what_the_daemon_sends_field_exact() {
-    let mock = MockBuilder::new(hover(), vehicle())
+    let mock = MockBuilder::new(hover(), truth(), vehicle())
         .profile(Profile::ardupilot())
         .max_duration(10.0)
         .start()

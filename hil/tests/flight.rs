@@ -5,22 +5,17 @@ use hil::scenario::Scenario;
 use hil::sim::{Sim, StepOutput};
 use hil::trajectory::Phase;
 use nalgebra::Vector3;
-use whiskerd::config::Config;
 
-fn vehicle() -> Config {
-    Config::from_toml_str(
-        include_str!("../../config/hexarotor.toml"),
-        "config/hexarotor.toml",
-    )
-    .unwrap()
+fn truth() -> hil::truth::TruthVehicle {
+    hil::truth::TruthVehicle::hexa_guarded().unwrap()
 }
 
 fn sim(toml: &str) -> Sim {
     let s = Scenario::from_toml_str(toml, "test.toml").unwrap();
-    Sim::new(&s, &vehicle(), None).unwrap()
+    Sim::new(&s, &truth(), None).unwrap()
 }
 
-const HEAD: &str = "name = \"test\"\nvehicle = \"config/hexarotor.toml\"\nseed = 3\n";
+const HEAD: &str = "name = \"test\"\ntruth_vehicle = \"hil/vehicles/hexa_guarded.toml\"\nconfig = \"config/hexarotor.toml\"\nseed = 3\n";
 
 fn hover(extra: &str, duration: f64) -> String {
     format!(
@@ -241,7 +236,7 @@ fn turbulent() -> String {
 fn same_seed_is_bit_identical_other_seed_differs() {
     let scenario = Scenario::from_toml_str(&turbulent(), "t.toml").unwrap();
     let run = |seed: Option<u64>| {
-        let mut s = Sim::new(&scenario, &vehicle(), seed).unwrap();
+        let mut s = Sim::new(&scenario, &truth(), seed).unwrap();
         let mut v = Vec::new();
         s.run_until(8.0, |o| v.push(*o));
         v

@@ -13,24 +13,19 @@ use hil::scenario::Scenario;
 use hil::sim::{Sim, StepOutput};
 use hil::whisker::WhiskerTruth;
 use mavlink::Message;
-use whiskerd::config::Config;
 use whiskerd::dialect::{
     MavCmd, MavFrame, MavMessage, MavResult, WHISKER_RAW_ID, WHISKER_SIM_TRUTH_ID,
 };
 use whiskerd::record::{Record, TlogReader, TlogWriter, WriterOptions};
 
-const SCENARIO: &str = "name = \"rec\"\nvehicle = \"config/hexarotor.toml\"\nseed = 5\n\
+const SCENARIO: &str = "name = \"rec\"\ntruth_vehicle = \"hil/vehicles/hexa_guarded.toml\"\nconfig = \"config/hexarotor.toml\"\nseed = 5\n\
 [trajectory]\naltitude = 1.5\n[[trajectory.execute]]\nkind = \"hover\"\nposition = [0.0, 0.0]\nduration = 20.0\n";
 
 /// Simulated seconds recorded.
 const T_END: f64 = 3.0;
 
-fn vehicle() -> Config {
-    Config::from_toml_str(
-        include_str!("../../config/hexarotor.toml"),
-        "config/hexarotor.toml",
-    )
-    .unwrap()
+fn truth() -> hil::truth::TruthVehicle {
+    hil::truth::TruthVehicle::hexa_guarded().unwrap()
 }
 
 fn tmp(name: &str) -> PathBuf {
@@ -51,7 +46,7 @@ struct Flight {
 
 fn fly_and_read(dir: &std::path::Path) -> Flight {
     let scenario = Scenario::from_toml_str(SCENARIO, "rec.toml").unwrap();
-    let mut sim = Sim::new(&scenario, &vehicle(), None).unwrap();
+    let mut sim = Sim::new(&scenario, &truth(), None).unwrap();
     let opts = RecordingOptions::for_scenario(&scenario);
     let path = dir.join("flight.tlog");
     let w = TlogWriter::create(&path, WriterOptions::default()).unwrap();
@@ -310,7 +305,7 @@ fn same_seed_same_bytes() {
     let scenario = Scenario::from_toml_str(SCENARIO, "rec.toml").unwrap();
     let mut files = Vec::new();
     for k in 0..2 {
-        let mut sim = Sim::new(&scenario, &vehicle(), None).unwrap();
+        let mut sim = Sim::new(&scenario, &truth(), None).unwrap();
         let path = dir.join(format!("r{k}.tlog"));
         let w = TlogWriter::create(&path, WriterOptions::default()).unwrap();
         let (s, counts) = record_flight(
@@ -338,7 +333,7 @@ fn pymavlink_decodes_a_hil_recording() {
     }
     let dir = tmp("pymavlink");
     let scenario = Scenario::from_toml_str(SCENARIO, "rec.toml").unwrap();
-    let mut sim = Sim::new(&scenario, &vehicle(), None).unwrap();
+    let mut sim = Sim::new(&scenario, &truth(), None).unwrap();
     let path = dir.join("hil.tlog");
     let opts = RecordingOptions::for_scenario(&scenario);
     let epoch = opts.epoch_us;

@@ -16,17 +16,22 @@ fn vehicle() -> Config {
     .unwrap()
 }
 
+fn truth() -> hil::truth::TruthVehicle {
+    hil::truth::TruthVehicle::hexa_guarded().unwrap()
+}
+
 const MU1: f64 = 0.26;
 const MU2: f64 = 0.05;
 const K_RD: f64 = 0.012;
 const SCALE: f64 = 0.9;
 const C_FACTOR: f64 = 1.15;
 
-fn truth_tables(cfg: &Config) -> String {
+/// The flight's deviations from the truth vehicle: other drag, rotor drag, thrust and c_i.
+fn truth_tables() -> String {
     let mut s = format!(
         "[truth]\nthrust_scale = {SCALE}\nmu1 = {MU1}\nmu2 = {MU2}\nrotor_drag = {K_RD}\n\n[whiskers]\nrest_offset_sigma_rad = 0.0\n"
     );
-    for w in &cfg.whiskers {
+    for w in &truth().whiskers {
         s += &format!(
             "[[whiskers.sensors]]\nid = {}\ncoeff = {}\n",
             w.id,
@@ -36,18 +41,18 @@ fn truth_tables(cfg: &Config) -> String {
     s
 }
 
-fn scenario(cfg: &Config, wind: &str, execute: &str) -> Scenario {
+fn scenario(wind: &str, execute: &str) -> Scenario {
     let text = format!(
-        "name = \"sysid\"\nvehicle = \"config/hexarotor.toml\"\nseed = 5\n{}\n{wind}\n[trajectory]\naltitude = 1.5\n{execute}",
-        truth_tables(cfg)
+        "name = \"sysid\"\ntruth_vehicle = \"hil/vehicles/hexa_guarded.toml\"\nconfig = \"config/hexarotor.toml\"\nseed = 5\n{}\n{wind}\n[trajectory]\naltitude = 1.5\n{execute}",
+        truth_tables()
     );
     Scenario::from_toml_str(&text, "sysid.toml").unwrap()
 }
 
 /// Flies the scenario to the end (landing), sampling at 50 Hz; θ calibrated by the
 /// on-ground reading before take-off (as the sensor driver's offset calibration does).
-fn fly(cfg: &Config, sc: &Scenario, max_t: f64) -> (Flight, Sim) {
-    let mut sim = Sim::new(sc, cfg, None).unwrap();
+fn fly(sc: &Scenario, max_t: f64) -> (Flight, Sim) {
+    let mut sim = Sim::new(sc, &truth(), None).unwrap();
     let mut samples = Vec::new();
     let mut theta0: Option<Vec<Vector2<f64>>> = None;
     let every = (0.02 / sim.dt()).round() as u64;
@@ -89,8 +94,8 @@ fn rel(a: f64, b: f64) -> f64 {
 #[test]
 fn drag_whiskers_and_thrust_recover_the_simulated_truth() {
     let cfg = vehicle();
-    let sc = scenario(&cfg, "", &format!("{HOVER}{CIRCLES}"));
-    let (flight, sim) = fly(&cfg, &sc, 120.0);
+    let sc = scenario("", &format!("{HOVER}{CIRCLES}"));
+    let (flight, sim) = fly(&sc, 120.0);
     eprintln!("flew {:.1} s", flight.duration());
     let flights = [flight];
 

@@ -86,7 +86,12 @@ fn truth_deflection_is_read_back_through_chip_bus_driver_and_processing() {
         .collect();
     let bus = SharedBus::new(bus);
     let world = Arc::new(Mutex::new(World {
-        array: WhiskerArray::new(&cfg, &params, 11).unwrap(),
+        array: WhiskerArray::new(
+            &hil::truth::TruthVehicle::hexa_guarded().unwrap(),
+            &params,
+            11,
+        )
+        .unwrap(),
         chips,
         wind_w: Vector3::zeros(),
         last: Vec::new(),

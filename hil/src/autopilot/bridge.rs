@@ -90,7 +90,7 @@ impl WhiskerBridge {
     /// must be the config the world was built from.
     pub fn new(
         world: &mut World,
-        vehicle: &whiskerd::config::Config,
+        vehicle: &crate::truth::TruthVehicle,
         rate_hz: f64,
     ) -> Result<Self, BridgeError> {
         let bus = world.take_bus().ok_or(BridgeError::BusTaken)?;

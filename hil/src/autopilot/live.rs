@@ -116,9 +116,9 @@ pub fn mock_config(a: &LiveArgs, scenario: &Scenario) -> MockConfig {
 /// Runs `hil live` to the end of the scenario, printing progress once a second.
 pub fn run_live(a: &LiveArgs) -> Result<(), LiveError> {
     let loaded = Scenario::load(&a.scenario)?;
-    let world = World::new(&loaded.scenario, &loaded.vehicle, a.seed)?;
+    let world = World::new(&loaded.scenario, &loaded.truth, a.seed)?;
     let cfg = mock_config(a, &loaded.scenario);
-    let mock = MockAutopilot::start(cfg, world, &loaded.vehicle)?;
+    let mock = MockAutopilot::start(cfg, world, &loaded.truth)?;
     println!(
         "hil live: {} ({}) as {} on {}{}{}",
         loaded.scenario.name,

@@ -15,9 +15,9 @@ use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use crate::truth::TruthVehicle;
 use mavlink::{MavHeader, Message};
 use nalgebra::Vector3;
-use whiskerd::config::Config;
 use whiskerd::dialect::{MavMessage, MavSeverity, WHISKER_RAW_ID};
 
 use super::bridge::{
@@ -462,7 +462,11 @@ impl Runner {
 impl MockAutopilot {
     /// Opens the endpoint and starts the world and the autopilot in a thread. `vehicle`
     /// is the config the world was built from (the bridge needs the chips' addresses).
-    pub fn start(cfg: MockConfig, mut world: World, vehicle: &Config) -> Result<Self, MockError> {
+    pub fn start(
+        cfg: MockConfig,
+        mut world: World,
+        vehicle: &TruthVehicle,
+    ) -> Result<Self, MockError> {
         if !(cfg.speed.is_finite() && cfg.speed > 0.0) {
             return Err(MockError::Config(format!(
                 "speed must be > 0, got {}",
@@ -889,28 +893,35 @@ impl Drop for MockAutopilot {
 #[derive(Debug, Clone)]
 pub struct MockBuilder {
     scenario: Scenario,
-    vehicle: Config,
+    truth: TruthVehicle,
+    estimator: whiskerd::config::Config,
     seed: Option<u64>,
     config: MockConfig,
 }
 
 impl MockBuilder {
-    /// A PX4 mock on `udpin:127.0.0.1:0` flying `scenario` with `vehicle` (the config
-    /// the scenario names), in real time, with the scenario's seed.
-    pub fn new(scenario: Scenario, vehicle: Config) -> Self {
+    /// A PX4 mock on `udpin:127.0.0.1:0` flying `scenario` with the truth vehicle `truth`,
+    /// in real time, with the scenario's seed; `estimator` is the config an in-process
+    /// daemon is given ([`MockBuilder::vehicle`]), never read by the world.
+    pub fn new(
+        scenario: Scenario,
+        truth: TruthVehicle,
+        estimator: whiskerd::config::Config,
+    ) -> Self {
         MockBuilder {
             scenario,
-            vehicle,
+            truth,
+            estimator,
             seed: None,
             config: MockConfig::new(Endpoint::UdpIn("127.0.0.1:0".into()), Profile::px4()),
         }
     }
 
-    /// [`MockBuilder::new`] from a scenario file (its vehicle file resolved as
-    /// [`Scenario::load`] does).
+    /// [`MockBuilder::new`] from a scenario file (its truth vehicle and estimator config
+    /// resolved as [`Scenario::load`] does).
     pub fn load(path: impl AsRef<Path>) -> Result<Self, MockError> {
         let l = Scenario::load(path).map_err(|e| MockError::World(e.to_string()))?;
-        Ok(Self::new(l.scenario, l.vehicle))
+        Ok(Self::new(l.scenario, l.truth, l.config))
     }
 
     /// The autopilot profile (default PX4).
@@ -974,13 +985,18 @@ impl MockBuilder {
         &mut self.scenario
     }
 
-    /// The vehicle config (what an in-process daemon should be configured with).
-    pub fn vehicle(&self) -> &Config {
-        &self.vehicle
+    /// The estimator's config (what an in-process daemon should be configured with).
+    pub fn vehicle(&self) -> &whiskerd::config::Config {
+        &self.estimator
+    }
+
+    /// The truth vehicle the world flies.
+    pub fn truth(&self) -> &TruthVehicle {
+        &self.truth
     }
 
     fn world(&self) -> Result<World, MockError> {
-        World::new(&self.scenario, &self.vehicle, self.seed)
+        World::new(&self.scenario, &self.truth, self.seed)
             .map_err(|e| MockError::World(e.to_string()))
     }
 
@@ -988,7 +1004,7 @@ impl MockBuilder {
     /// tokio runtime).
     pub fn start(self) -> Result<MockAutopilot, MockError> {
         let world = self.world()?;
-        MockAutopilot::start(self.config, world, &self.vehicle)
+        MockAutopilot::start(self.config, world, &self.truth)
     }
 
     /// Starts the mock and hands out the world's emulated I2C bus, for a daemon that
@@ -1003,7 +1019,7 @@ impl MockBuilder {
         let bus = world
             .take_bus()
             .ok_or_else(|| MockError::Config("the world's bus is already taken".into()))?;
-        let mock = MockAutopilot::start(self.config, world, &self.vehicle)?;
+        let mock = MockAutopilot::start(self.config, world, &self.truth)?;
         Ok((mock, bus))
     }
 }

@@ -18,8 +18,9 @@
 //!   clockwise), PWM_MAIN_FUNCn 101+k, PWM_MAIN_MINn/MAXn, THR_MDL_FAC, MPC_THR_HOVER,
 //!   EKF2_DRAG_CTRL 0 with PX4's default EKF2_BCOEF_X/Y 100 and EKF2_MCOEF 0.15.
 
+use crate::truth::TruthVehicle;
 use crate::vehicle::VehicleParams;
-use whiskerd::config::{Config, Spin};
+use whiskerd::config::Spin;
 use whiskerd::dialect::*;
 use whiskerd::link::params::ParamEncoding;
 use whiskerd::link::streams::Autopilot;
@@ -86,7 +87,7 @@ impl ParamTable {
     }
 
     /// The parameters `kind` would hold for the vehicle `cfg` flying as `truth`.
-    pub fn for_vehicle(kind: ProfileKind, cfg: &Config, truth: &VehicleParams) -> Self {
+    pub fn for_vehicle(kind: ProfileKind, cfg: &TruthVehicle, truth: &VehicleParams) -> Self {
         let mut t = Self::empty(kind);
         let a_h = truth_hover_actuator(truth);
         let f_cfg = cfg.rotors.first().map_or(0.0, |r| r.thrust_model_factor);
@@ -260,12 +261,8 @@ mod tests {
     use super::*;
     use crate::vehicle::TruthConfig;
 
-    fn hexa() -> Config {
-        Config::from_toml_str(
-            include_str!("../../../config/hexarotor.toml"),
-            "hexarotor.toml",
-        )
-        .unwrap()
+    fn hexa() -> TruthVehicle {
+        TruthVehicle::hexa_guarded().unwrap()
     }
 
     #[test]
@@ -275,7 +272,7 @@ mod tests {
             thrust_scale: 0.9,
             ..TruthConfig::default()
         };
-        let v = VehicleParams::from_config(&cfg, &truth).unwrap();
+        let v = VehicleParams::from_truth(&cfg, &truth).unwrap();
         let t = ParamTable::for_vehicle(ProfileKind::ArduPilot, &cfg, &v);
         let h = t.get("MOT_THST_HOVER").unwrap().value;
         // Same curve shape: the demand is the weight over the real full thrust,
@@ -290,7 +287,7 @@ mod tests {
     #[test]
     fn px4_answers_by_name_and_index_with_bytewise_integers() {
         let cfg = hexa();
-        let v = VehicleParams::from_config(&cfg, &TruthConfig::default()).unwrap();
+        let v = VehicleParams::from_truth(&cfg, &TruthConfig::default()).unwrap();
         let t = ParamTable::for_vehicle(ProfileKind::Px4, &cfg, &v);
         let req = |name: &str, index: i16| PARAM_REQUEST_READ_DATA {
             param_index: index,

@@ -10,7 +10,7 @@
 
 use std::sync::Arc;
 
-use whiskerd::config::Config;
+use crate::truth::TruthVehicle;
 
 use crate::i2c::{ChipHandle, EmulatedBus, SetupError, SimClock};
 use crate::scenario::Scenario;
@@ -58,7 +58,7 @@ impl World {
     /// `[whiskers]` table); `seed` overrides the scenario's seed.
     pub fn new(
         scenario: &Scenario,
-        vehicle: &Config,
+        vehicle: &TruthVehicle,
         seed: Option<u64>,
     ) -> Result<Self, WorldError> {
         let sim = Sim::new(scenario, vehicle, seed)?;

@@ -136,12 +136,12 @@ fn phase_name(p: Phase) -> String {
 
 fn fly(a: &FlyArgs) -> anyhow::Result<()> {
     let loaded = Scenario::load(&a.scenario)?;
-    let mut sim = Sim::new(&loaded.scenario, &loaded.vehicle, a.seed)?;
+    let mut sim = Sim::new(&loaded.scenario, &loaded.truth, a.seed)?;
     println!(
         "{}: {} (vehicle {}, seed {})",
         loaded.file.display(),
         loaded.scenario.name,
-        loaded.vehicle_file.display(),
+        loaded.config_file.display(),
         sim.seed()
     );
     let mut recorder = match &a.record {
@@ -366,12 +366,12 @@ fn sitl_whiskers(args: &hil::sitl::whiskers::RouterArgs) -> anyhow::Result<()> {
         "hil sitl-whiskers: {} <-> {}, whiskers of {} ({} at {} Hz)",
         opts.autopilot,
         opts.daemon,
-        loaded.vehicle_file.display(),
+        loaded.config_file.display(),
         scenario.display(),
         opts.rate_hz
     );
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let stats = run(&opts, &loaded.vehicle, &loaded.scenario.whiskers, stop)?;
+    let stats = run(&opts, &loaded.truth, stop)?;
     println!("{stats:?}");
     Ok(())
 }

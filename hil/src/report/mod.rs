@@ -187,7 +187,7 @@ impl Ctx {
         let dir = self.out.join("flights");
         std::fs::create_dir_all(&dir).map_err(io(&dir))?;
         let path = dir.join(format!("{name}.tlog"));
-        let mut sim = Sim::new(&loaded.scenario, &loaded.vehicle, seed)?;
+        let mut sim = Sim::new(&loaded.scenario, &loaded.truth, seed)?;
         let writer = whiskerd::record::TlogWriter::create(
             &path,
             whiskerd::record::WriterOptions {
@@ -302,11 +302,11 @@ fn sysid(
     loaded: &LoadedScenario,
     file: &Path,
 ) -> Result<(SysidOutcome, String), ReportError> {
-    let cfg = &loaded.vehicle;
+    let cfg = &loaded.config;
     Ok(whiskerd::sysid::command::run(
         kind,
         cfg,
-        &loaded.vehicle_file,
+        &loaded.config_file,
         &offsets(cfg),
         &[file.to_path_buf()],
         &SysidOptions::default(),
@@ -441,7 +441,8 @@ fn drag_section(c: &mut Ctx) -> Result<(LoadedScenario, PathBuf), ReportError> {
         ));
         panels.push(p);
     }
-    let truth = &circles.scenario.truth;
+    // The simulated airframe: the truth vehicle's drag with the scenario's deviations.
+    let (tv, dev) = (&circles.truth, &circles.scenario.truth);
     t.row(vec![
         "paper (hardware)".into(),
         "isotropic".into(),
@@ -456,11 +457,11 @@ fn drag_section(c: &mut Ctx) -> Result<(LoadedScenario, PathBuf), ReportError> {
     t.row(vec![
         "simulated truth".into(),
         "isotropic + rotor".into(),
-        num(truth.mu1.unwrap_or(f64::NAN), 4),
+        num(dev.mu1.unwrap_or(tv.drag.mu1), 4),
         "-".into(),
-        num(truth.mu2.unwrap_or(f64::NAN), 4),
+        num(dev.mu2.unwrap_or(tv.drag.mu2), 4),
         "-".into(),
-        num(truth.rotor_drag, 4),
+        num(dev.rotor_drag.unwrap_or(tv.drag.rotor_drag_coeff), 4),
         "-".into(),
         "-".into(),
     ]);
@@ -621,7 +622,7 @@ fn lstm_section(c: &mut Ctx) -> Result<(PathBuf, (LoadedScenario, PathBuf)), Rep
     )?;
     c.done("LSTM training and test flights");
     c.step("LSTM training");
-    let cfg = &circles.vehicle;
+    let cfg = &circles.config;
     let off = offsets(cfg);
     let train_f = whiskerd::lstm::dataset::load_flights(cfg, &off, &[f_circles, f_joy])?;
     let val_f = whiskerd::lstm::dataset::load_flights(cfg, &off, &[f_val])?;
@@ -786,7 +787,7 @@ fn table1_section(
     test: &(LoadedScenario, PathBuf),
 ) -> Result<(), ReportError> {
     c.step("Table I");
-    let cfg = &test.0.vehicle;
+    let cfg = &test.0.config;
     let records = replay::read_files(std::slice::from_ref(&test.1))?;
     let (t1, ukf, lstm) = replay::table1_runs(cfg, &offsets(cfg), &records, model)?;
     c.text("## 4. Table I: relative airflow on the joystick test flight (paper, tab:rmse_rel_vel)");
@@ -886,7 +887,7 @@ struct GustPoint {
 fn gust_section(c: &mut Ctx) -> Result<(), ReportError> {
     c.step("gust line");
     let (gust, file) = c.fly("hil/scenarios/gust_line.toml", None, "gust_line", true)?;
-    let cfg = &gust.vehicle;
+    let cfg = &gust.config;
     let records = replay::read_files(std::slice::from_ref(&file))?;
     let run = replay::run_records(cfg, &offsets(cfg), &records)?;
     let line = gust
@@ -1113,7 +1114,7 @@ fn gust_section(c: &mut Ctx) -> Result<(), ReportError> {
 fn four_phase_section(c: &mut Ctx, test: &(LoadedScenario, PathBuf)) -> Result<(), ReportError> {
     c.step("four-phase experiment");
     let (fp, file) = c.fly("hil/scenarios/four_phase.toml", None, "four_phase", false)?;
-    let cfg = &fp.vehicle;
+    let cfg = &fp.config;
     let off = offsets(cfg);
     let records = replay::read_files(std::slice::from_ref(&file))?;
     let run = replay::run_records(cfg, &off, &records)?;

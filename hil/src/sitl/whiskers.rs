@@ -33,15 +33,15 @@ use std::sync::mpsc::{channel, Receiver, RecvTimeoutError};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
+use crate::truth::TruthVehicle;
 use mavlink::MavHeader;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
-use whiskerd::config::Config;
 use whiskerd::dialect::{self as d, MavMessage, WhiskerStatus};
 
 use super::SitlError;
 use crate::autopilot::transport::{Incoming, Transport};
 use crate::autopilot::{Endpoint, BRIDGE_COMPONENT_ID};
-use crate::whisker::{WhiskerArray, WhiskerInputs, WhiskerTruthParams};
+use crate::whisker::{WhiskerArray, WhiskerInputs};
 
 /// SIM_STATE message id.
 const SIM_STATE_ID: u32 = 108;
@@ -193,7 +193,7 @@ pub fn ardupilot_wind_w(speed: f64, from_deg: f64) -> Vector3<f64> {
 /// The rotors' shares of the total thrust from their PWM outputs through ArduPilot's
 /// thrust curve `(1 − e) x + e x²` (x the output 0…1 over 1000…2000 µs); equal shares when
 /// no rotor turns.
-fn thrust_shares(cfg: &Config, servo: &[u16; 16], expo: f64, out: &mut [f64]) {
+fn thrust_shares(cfg: &TruthVehicle, servo: &[u16; 16], expo: f64, out: &mut [f64]) {
     let mut sum = 0.0;
     for (r, o) in cfg.rotors.iter().zip(out.iter_mut()) {
         let pwm = usize::from(r.output_channel)
@@ -292,12 +292,11 @@ impl Router {
 /// HEARTBEAT, asks for SIM_STATE and SERVO_OUTPUT_RAW on its own link, reads the wind
 /// and thrust-curve parameters, then forwards and publishes.
 ///
-/// `vehicle` and `truth` are the whisker physics' vehicle (geometry, rotors) and truth
-/// parameters (a scenario's vehicle file and `[whiskers]` section).
+/// `vehicle` is the truth vehicle whose whiskers are simulated (geometry, rotors, mass,
+/// `[whisker_physics]`); it should describe the SITL's airframe.
 pub fn run(
     opts: &RouterOptions,
-    vehicle: &Config,
-    truth: &WhiskerTruthParams,
+    vehicle: &TruthVehicle,
     stop: Arc<AtomicBool>,
 ) -> Result<RouterStats, SitlError> {
     let parse = |s: &str| -> Result<Endpoint, SitlError> {
@@ -314,7 +313,7 @@ pub fn run(
     };
     let up = Transport::open(&parse(&opts.autopilot)?, up_tx).map_err(io(&opts.autopilot))?;
     let down = Transport::open(&parse(&opts.daemon)?, down_tx).map_err(io(&opts.daemon))?;
-    let mut array = WhiskerArray::new(vehicle, truth, opts.seed)
+    let mut array = WhiskerArray::new(vehicle, &vehicle.whisker_physics, opts.seed)
         .map_err(|e| SitlError::Refused(e.to_string()))?;
     let mut r = Router {
         up,
@@ -571,8 +570,8 @@ mod tests {
 
     #[test]
     fn thrust_shares_follow_the_curve_and_sum_to_one() {
-        let cfg = Config::load(
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../config/hexarotor.toml"),
+        let cfg = TruthVehicle::load(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("vehicles/hexa_guarded.toml"),
         )
         .unwrap();
         let n = cfg.rotors.len();

@@ -51,11 +51,11 @@ mod tests;
 
 pub use params::{SensorTruthOverride, WhiskerTruthParams};
 
+use crate::truth::TruthVehicle;
 use nalgebra::{Rotation3, UnitQuaternion, Vector2, Vector3};
 use physics::{FinAero, MagnetGeometry, RodForcing, RodMechanics, RodState};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use whiskerd::config::Config;
 
 /// Errors of the whisker truth model.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -206,7 +206,7 @@ impl WhiskerArray {
     /// Builds the array for the config's whiskers with the given truth parameters.
     /// `seed` fixes the mounting offsets and all noise.
     pub fn new(
-        config: &Config,
+        config: &TruthVehicle,
         params: &WhiskerTruthParams,
         seed: u64,
     ) -> Result<Self, WhiskerError> {

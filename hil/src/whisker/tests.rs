@@ -2,15 +2,14 @@
 
 use super::physics::{self, MagnetGeometry};
 use super::*;
+use crate::truth::TruthVehicle;
 use nalgebra::{UnitQuaternion, Vector2, Vector3};
 use std::f64::consts::PI;
-use whiskerd::config::Config;
 
-const SHIPPED: &str = include_str!("../../../config/hexarotor.toml");
 const G: f64 = 9.80665;
 
-fn config() -> Config {
-    Config::from_toml_str(SHIPPED, "hexarotor.toml").unwrap()
+fn config() -> TruthVehicle {
+    TruthVehicle::hexa_guarded().unwrap()
 }
 
 /// Truth without any randomness or nuisance: no noise, no offsets, no Earth field, no
