@@ -54,8 +54,8 @@ const INSTANCE: u8 = 5;
 /// The flight with simulated whiskers: `-I 6`, TCP 5820 (ground station), 5823
 /// (SERIAL2, the whisker router; the daemon talks to the router over UDP).
 const INSTANCE_WHISKERS: u8 = 6;
-/// The scenario whose vehicle and `[whiskers]` truth the simulated whiskers use.
-const WHISKER_SCENARIO: &str = "hil/scenarios/hover.toml";
+/// The truth vehicle whose whiskers are simulated on SITL's motion: SITL's own hexa.
+const WHISKER_VEHICLE: &str = "hil/vehicles/ardupilot_sitl_hexa.toml";
 
 /// The flights run one at a time: each is a real-time autopilot simulation plus the
 /// daemon, and on a 2-core machine two at once starve each other.
@@ -230,10 +230,10 @@ fn fly(sitl_dir: &std::path::Path, spec: &Spec) -> Flight {
             shield_on_ground: true,
             seed: 1,
         };
-        let loaded = hil::scenario::Scenario::load(root().join(WHISKER_SCENARIO)).unwrap();
+        let vehicle = hil::truth::TruthVehicle::load(root().join(WHISKER_VEHICLE)).unwrap();
         let stop = stop_router.clone();
         Some(std::thread::spawn(move || {
-            hil::sitl::whiskers::run(&opts, &loaded.truth, stop)
+            hil::sitl::whiskers::run(&opts, &vehicle, stop)
         }))
     } else {
         cfg.daemon.autopilot = format!("tcpout:127.0.0.1:{}", sitl.serial_port(1));

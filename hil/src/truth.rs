@@ -191,6 +191,30 @@ mod tests {
     }
 
     #[test]
+    fn every_truth_vehicle_in_the_repository_loads() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("vehicles");
+        let mut n = 0;
+        for e in std::fs::read_dir(&dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().is_some_and(|x| x == "toml") {
+                let t = TruthVehicle::load(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+                assert!(!t.description.is_empty(), "{}", p.display());
+                n += 1;
+            }
+        }
+        assert!(n >= 2, "{n} truth vehicles");
+        // SITL's hexa: its hover output 0.39 on its curve holds its 3 kg.
+        let t = TruthVehicle::load(dir.join("ardupilot_sitl_hexa.toml")).unwrap();
+        let f = t.rotors[0].thrust_model_factor;
+        let hover: f64 = t
+            .rotors
+            .iter()
+            .map(|r| r.thrust_max * ((1.0 - f) * 0.39 + f * 0.39 * 0.39))
+            .sum();
+        assert!((hover - 3.0 * 9.80665).abs() < 0.01, "{hover}");
+    }
+
+    #[test]
     fn its_errors_name_the_key() {
         let e = TruthVehicle::from_toml_str(
             &SHIPPED.replace("body_drag_share = 0.4", "body_drag_share = 1.5"),

@@ -359,19 +359,18 @@ fn print_estimate(r: &whiskerd::pipeline::Report, truth: Option<&hil::sim::Truth
 /// truth, routed to the daemon with every autopilot frame (runs until interrupted).
 fn sitl_whiskers(args: &hil::sitl::whiskers::RouterArgs) -> anyhow::Result<()> {
     use hil::sitl::whiskers::run;
-    let (opts, scenario) = args.options();
-    let loaded =
-        Scenario::load(&scenario).with_context(|| format!("scenario {}", scenario.display()))?;
+    let (opts, file) = args.options();
+    let vehicle = hil::truth::TruthVehicle::load(&file)
+        .with_context(|| format!("truth vehicle {}", file.display()))?;
     println!(
-        "hil sitl-whiskers: {} <-> {}, whiskers of {} ({} at {} Hz)",
+        "hil sitl-whiskers: {} <-> {}, whiskers of {} at {} Hz",
         opts.autopilot,
         opts.daemon,
-        loaded.config_file.display(),
-        scenario.display(),
+        file.display(),
         opts.rate_hz
     );
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let stats = run(&opts, &loaded.truth, stop)?;
+    let stats = run(&opts, &vehicle, stop)?;
     println!("{stats:?}");
     Ok(())
 }

@@ -12,12 +12,11 @@
 //!        └──► whisker physics (hil) ──► WHISKER_RAW ──► daemon
 //! ```
 //!
-//! The physics' parameters are the `hil` side's: the scenario's vehicle file gives the
-//! whisker geometry and nominal coefficients c_i (overridable per sensor in the
-//! scenario's `[whiskers]` truth parameters), the scenario's `[whiskers]` section the rod,
-//! magnet, noise and propeller-wash truth; the daemon's filter configuration is never
-//! read. The wind at the fins is SITL's uniform wind (`SIM_WIND_T 1`; the vertical part
-//! is zero). The rotors' thrusts for the propeller wash: the scenario vehicle's mass times
+//! The physics' parameters are the `hil` side's: a truth vehicle file
+//! ([`crate::truth::TruthVehicle`], by default `hil/vehicles/ardupilot_sitl_hexa.toml`,
+//! SITL's hexa) gives the airframe, the whisker mounting, their real c_i and the rod,
+//! magnet, noise and propeller-wash truth; the daemon's configuration is never read. The wind at the fins is SITL's uniform wind (`SIM_WIND_T 1`; the vertical part
+//! is zero). The rotors' thrusts for the propeller wash: the truth vehicle's mass times
 //! the specific force along −z_B (SIM_STATE), shared by the rotors by their outputs
 //! through `MOT_THST_EXPO`'s curve (read once at start).
 //!
@@ -75,10 +74,10 @@ pub struct RouterArgs {
     /// The daemon's side (e.g. `udpout:127.0.0.1:14540` towards a daemon on `udpin:`).
     #[arg(long, value_name = "ENDPOINT", value_parser = endpoint)]
     pub daemon: String,
-    /// Scenario file whose vehicle and `[whiskers]` truth the physics uses [default:
-    /// hil/scenarios/hover.toml].
+    /// Truth vehicle whose whiskers are simulated: the SITL's airframe with the whiskers
+    /// mounted on it [default: hil/vehicles/ardupilot_sitl_hexa.toml].
     #[arg(long, value_name = "FILE")]
-    pub scenario: Option<std::path::PathBuf>,
+    pub truth_vehicle: Option<std::path::PathBuf>,
     /// Whisker publication rate, the SIM_STATE rate asked for [Hz], at most 400.
     #[arg(long, value_name = "HZ", value_parser = rate, allow_negative_numbers = true, default_value_t = 50.0)]
     pub rate: f64,
@@ -103,7 +102,7 @@ fn rate(s: &str) -> Result<f64, String> {
 }
 
 impl RouterArgs {
-    /// The router's options and the scenario file.
+    /// The router's options and the truth vehicle file.
     pub fn options(&self) -> (RouterOptions, std::path::PathBuf) {
         let o = RouterOptions {
             autopilot: self.autopilot.clone(),
@@ -112,11 +111,10 @@ impl RouterArgs {
             shield_on_ground: !self.no_shield,
             seed: self.seed,
         };
-        let scenario = self
-            .scenario
-            .clone()
-            .unwrap_or_else(|| crate::demo::workspace_path("hil/scenarios/hover.toml"));
-        (o, scenario)
+        let vehicle = self.truth_vehicle.clone().unwrap_or_else(|| {
+            crate::demo::workspace_path("hil/vehicles/ardupilot_sitl_hexa.toml")
+        });
+        (o, vehicle)
     }
 }
 
@@ -129,8 +127,8 @@ struct RouterCommand {
 }
 
 impl RouterOptions {
-    /// Parses `hil sitl-whiskers` arguments ([`RouterArgs`]): the options and the scenario
-    /// file.
+    /// Parses `hil sitl-whiskers` arguments ([`RouterArgs`]): the options and the truth
+    /// vehicle file.
     pub fn parse(args: &[String]) -> Result<(Self, std::path::PathBuf), String> {
         use clap::Parser;
         RouterCommand::try_parse_from(
@@ -510,7 +508,7 @@ mod tests {
         assert_eq!(o.autopilot, "tcpout:127.0.0.1:5763");
         assert_eq!(o.daemon, "udpout:127.0.0.1:14540");
         assert_eq!((o.rate_hz, o.shield_on_ground, o.seed), (50.0, true, 1));
-        assert!(sc.ends_with("hil/scenarios/hover.toml"));
+        assert!(sc.ends_with("hil/vehicles/ardupilot_sitl_hexa.toml"));
         let (o, sc) = RouterOptions::parse(&v(&[
             "--daemon",
             "udpout:127.0.0.1:1",
@@ -521,12 +519,12 @@ mod tests {
             "--no-shield",
             "--seed",
             "9",
-            "--scenario",
-            "s.toml",
+            "--truth-vehicle",
+            "v.toml",
         ]))
         .unwrap();
         assert_eq!((o.rate_hz, o.shield_on_ground, o.seed), (25.0, false, 9));
-        assert_eq!(sc, std::path::PathBuf::from("s.toml"));
+        assert_eq!(sc, std::path::PathBuf::from("v.toml"));
         let ok = ["--autopilot", "tcpout:a:1", "--daemon", "udpout:b:2"];
         for (extra, want) in [
             (vec![], ""),
