@@ -697,27 +697,46 @@ pub enum ConfigureError {
     Toml(#[from] toml::ser::Error),
 }
 
+/// What the user measured of the vehicle for [`starting_config`] (what no autopilot
+/// parameter says).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Measured {
+    /// Mass [kg]; default the base configuration's.
+    pub mass: Option<f64>,
+    /// Distance from the centre to each rotor hub in the rotor plane [m], where the
+    /// autopilot gives only the rotors' directions (ArduPilot's frame classes); default the
+    /// base configuration's mean arm. Ignored for rotors whose position the autopilot gives
+    /// (PX4's CA_ROTORn_PX/PY/PZ).
+    pub arm_length: Option<f64>,
+}
+
 /// A starting vehicle configuration for the autopilot's airframe: the rotors, output
 /// mapping, PWM range, thrust curve and hover thrust from the autopilot; mass, inertia,
 /// drag, whiskers and filter tuning from `base` (nominal, to be measured or identified);
-/// `[daemon] autopilot = autopilot_url`. `mass` overrides the base's mass. The text
-/// validates ([`Config::from_toml_str`]); every value says where it came from.
+/// `[daemon] autopilot = autopilot_url`. `measured` overrides the base's mass and arm
+/// length. The text validates ([`Config::from_toml_str`]); every value says where it came
+/// from.
 pub fn starting_config(
     af: &Airframe,
     base: &Config,
     base_name: &str,
     autopilot_url: &str,
-    mass: Option<f64>,
+    measured: Measured,
 ) -> Result<String, ConfigureError> {
-    let mass = mass.unwrap_or(base.vehicle.mass);
+    let mass = measured.mass.unwrap_or(base.vehicle.mass);
     let g = base.vehicle.gravity;
     let n = af.rotors.len();
-    let base_arm = base
-        .rotors
-        .iter()
-        .map(|r| r.position_b[0].hypot(r.position_b[1]))
-        .sum::<f64>()
-        / base.rotors.len() as f64;
+    let (arm, arm_src) = match measured.arm_length {
+        Some(a) => (a, "MEASURED arm"),
+        None => (
+            base.rotors
+                .iter()
+                .map(|r| r.position_b[0].hypot(r.position_b[1]))
+                .sum::<f64>()
+                / base.rotors.len() as f64,
+            "ASSUMED arm",
+        ),
+    };
     let base_z =
         base.rotors.iter().map(|r| r.position_b[2]).sum::<f64>() / base.rotors.len() as f64;
     let base_total: f64 = base.rotors.iter().map(|r| r.thrust_max).sum();
@@ -758,9 +777,9 @@ pub fn starting_config(
             None => {
                 let t = a.angle_deg.to_radians();
                 (
-                    [base_arm * t.cos(), base_arm * t.sin(), base_z],
+                    [arm * t.cos(), arm * t.sin(), base_z],
                     format!(
-                        "direction from the frame; ASSUMED arm {base_arm:.3} m and height {base_z:.3} m (measure them)"
+                        "direction from the frame; {arm_src} {arm:.3} m and ASSUMED height {base_z:.3} m (measure them)"
                     ),
                 )
             }
@@ -1044,6 +1063,35 @@ mod tests {
     }
 
     #[test]
+    fn a_measured_arm_places_the_rotors_the_autopilot_gives_only_directions_of() {
+        let af = Airframe::from_params(&ap_hexa()).unwrap();
+        let load = |m: Measured| {
+            let text = starting_config(&af, &shipped(), "b", "tcpout:127.0.0.1:5760", m).unwrap();
+            (Config::from_toml_str(&text, "c.toml").unwrap(), text)
+        };
+        let (cfg, text) = load(Measured {
+            mass: Some(3.0),
+            arm_length: Some(0.35),
+        });
+        for (r, want_deg) in cfg
+            .rotors
+            .iter()
+            .zip([90.0, -90.0, -30.0, 150.0, 30.0, -150.0])
+        {
+            let [x, y, _] = r.position_b;
+            assert!((x.hypot(y) - 0.35).abs() < 1e-5, "{:?}", r.position_b);
+            let deg: f64 = y.atan2(x).to_degrees();
+            assert!((deg - want_deg).abs() < 1e-3, "{deg} vs {want_deg}");
+        }
+        assert_eq!(cfg.vehicle.mass, 3.0);
+        assert!(text.contains("MEASURED arm 0.350 m"), "{text}");
+        // Without it: the base's mean arm, marked as assumed.
+        let (cfg, text) = load(Measured::default());
+        assert!((cfg.rotors[0].position_b[1] - 0.25).abs() < 1e-9);
+        assert!(text.contains("ASSUMED arm 0.250 m"), "{text}");
+    }
+
+    #[test]
     fn ardupilot_thrust_curve_translation() {
         let af = Airframe::from_params(&ap_hexa()).unwrap();
         assert_eq!(af.rotors.len(), 6);
@@ -1053,7 +1101,14 @@ mod tests {
         // The translated model reproduces ArduPilot's output for every thrust demand:
         // pwm(t) = PWM_MIN + (PWM_MAX - PWM_MIN)(SPIN_MIN + (SPIN_MAX - SPIN_MIN) c(t)),
         // (1-e) c + e c^2 = t; the config model's thrust at that pwm must be t.
-        let text = starting_config(&af, &shipped(), "base", "tcpout:127.0.0.1:5760", None).unwrap();
+        let text = starting_config(
+            &af,
+            &shipped(),
+            "base",
+            "tcpout:127.0.0.1:5760",
+            Measured::default(),
+        )
+        .unwrap();
         let cfg = Config::from_toml_str(&text, "out.toml").unwrap();
         let m = crate::model::RotorModel::from_config(&cfg).unwrap();
         let e: f64 = 0.65;
@@ -1116,7 +1171,14 @@ mod tests {
         // A hexa whose only fault is the PWM range of one rotor.
         let af6 = Airframe::from_params(&ap_hexa()).unwrap();
         let mut cfg = Config::from_toml_str(
-            &starting_config(&af6, &shipped(), "b", "udpin:0.0.0.0:14540", None).unwrap(),
+            &starting_config(
+                &af6,
+                &shipped(),
+                "b",
+                "udpin:0.0.0.0:14540",
+                Measured::default(),
+            )
+            .unwrap(),
             "x",
         )
         .unwrap();
@@ -1184,7 +1246,17 @@ mod tests {
         assert_eq!(af.rotors[1].spin, Spin::Ccw);
         assert_eq!(af.rotors[2].spin, Spin::Cw);
         assert_eq!(af.rotors[3].pwm_range, Some((1100.0, 1900.0)));
-        let text = starting_config(&af, &shipped(), "b", "udpin:0.0.0.0:14540", Some(1.5)).unwrap();
+        let text = starting_config(
+            &af,
+            &shipped(),
+            "b",
+            "udpin:0.0.0.0:14540",
+            Measured {
+                mass: Some(1.5),
+                ..Default::default()
+            },
+        )
+        .unwrap();
         let cfg = Config::from_toml_str(&text, "x").unwrap();
         assert_eq!(cfg.rotors.len(), 4);
         assert_eq!(cfg.rotors[2].position_b, [0.15, -0.22, 0.0]);
@@ -1207,7 +1279,14 @@ mod tests {
             .notes
             .iter()
             .any(|n| n.starts_with("PWM_MAIN_MIN1/MAX1 not read")));
-        let text = starting_config(&af_sitl, &shipped(), "b", "udpin:0.0.0.0:14540", None).unwrap();
+        let text = starting_config(
+            &af_sitl,
+            &shipped(),
+            "b",
+            "udpin:0.0.0.0:14540",
+            Measured::default(),
+        )
+        .unwrap();
         assert!(
             text.contains("pwm_min = 1000                     # [us] NOMINAL"),
             "{text}"
@@ -1254,7 +1333,10 @@ mod tests {
             &shipped(),
             "base",
             "tcpout:127.0.0.1:5760",
-            Some(3.0),
+            Measured {
+                mass: Some(3.0),
+                ..Default::default()
+            },
         )
         .unwrap();
         let nominal = load(&text);
@@ -1268,7 +1350,10 @@ mod tests {
             &shipped(),
             "base",
             "tcpout:127.0.0.1:5760",
-            Some(3.0),
+            Measured {
+                mass: Some(3.0),
+                ..Default::default()
+            },
         )
         .unwrap();
         let cfg = load(&text);
@@ -1290,7 +1375,10 @@ mod tests {
             &shipped(),
             "base",
             "tcpout:127.0.0.1:5760",
-            Some(3.0),
+            Measured {
+                mass: Some(3.0),
+                ..Default::default()
+            },
         )
         .unwrap();
         let cfg = load(&text);

@@ -217,6 +217,10 @@ struct ConfigureArgs {
     /// The vehicle's mass [kg] [default: the base configuration's].
     #[arg(long, value_name = "KG", value_parser = positive, allow_negative_numbers = true)]
     mass: Option<f64>,
+    /// Centre-to-hub distance of the rotors [m], for autopilots that give only their
+    /// directions (ArduPilot) [default: the base configuration's].
+    #[arg(long, value_name = "M", value_parser = positive, allow_negative_numbers = true)]
+    arm_length: Option<f64>,
     /// How long to wait for the autopilot's parameters [s].
     #[arg(
         long,
@@ -358,7 +362,11 @@ fn configure_cmd(a: ConfigureArgs) -> anyhow::Result<()> {
         .with_context(|| format!("reading the autopilot's parameters from {url}"))?;
     let af = whiskerd::airframe::Airframe::from_params(&params)
         .context("the autopilot's parameters do not describe a multirotor")?;
-    let text = whiskerd::airframe::starting_config(&af, &base, &base_name, url, mass)?;
+    let measured = whiskerd::airframe::Measured {
+        mass,
+        arm_length: a.arm_length,
+    };
+    let text = whiskerd::airframe::starting_config(&af, &base, &base_name, url, measured)?;
     std::fs::write(&a.out, &text).with_context(|| format!("writing {out}"))?;
     println!(
         "{out}: {} ({} rotors, PWM {}, thrust_model_factor {}); {} parameters read, {} missing",

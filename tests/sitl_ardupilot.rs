@@ -357,6 +357,8 @@ struct Identified {
 
 /// SITL's multicopter model weighs 3.0 kg (its frame model's default mass).
 const SITL_MASS_KG: f64 = 3.0;
+/// SITL's rotors sit one model diagonal (0.35 m) from the centre.
+const SITL_ARM_M: f64 = 0.35;
 /// The identification flight: `-I 7`, no wind.
 const INSTANCE_ID: u8 = 7;
 
@@ -384,7 +386,8 @@ fn identify(sitl_dir: &std::path::Path) -> Identified {
     let from_ap_path = dir.path().join("from-autopilot.toml");
     let shipped = Config::load(root().join("config/hexarotor.toml")).unwrap();
     let configure = |sitl: &ArduPilotSitl| -> Config {
-        // `whiskerd configure --from-autopilot tcp:…:SERIAL1 --mass 3.0 --out FILE`.
+        // `whiskerd configure --from-autopilot tcp:…:SERIAL1 --mass 3.0 --arm-length 0.35
+        // --out FILE`: what the user weighed and measured.
         let url = format!("tcpout:127.0.0.1:{}", sitl.serial_port(1));
         let rt = tokio::runtime::Builder::new_current_thread()
             .enable_all()
@@ -402,7 +405,10 @@ fn identify(sitl_dir: &std::path::Path) -> Identified {
             &shipped,
             "config/hexarotor.toml",
             &url,
-            Some(SITL_MASS_KG),
+            whiskerd::airframe::Measured {
+                mass: Some(SITL_MASS_KG),
+                arm_length: Some(SITL_ARM_M),
+            },
         )
         .expect("starting config");
         std::fs::write(&from_ap_path, &text).unwrap();
