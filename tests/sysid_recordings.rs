@@ -310,7 +310,7 @@ fn sysid_whiskers_identifies_the_rods_mass_loading() {
     );
     let id = Config::load(&written).unwrap();
     for (k, wc) in id.whiskers.iter().enumerate() {
-        let l = w.mass_coeff(k, w.sensors[k].wash_observable);
+        let l = w.mass_coeff(k, w.sensors[k].wash_observable).unwrap();
         assert!(l > 0.0, "sensor {k}: λ {l}");
         assert!(
             (wc.mass_coeff - l).abs() < 1e-6,

@@ -55,7 +55,7 @@ const COMMANDS: &[(&str, &[&str])] = &[
         &[
             "--autopilot <ENDPOINT>",
             "--daemon <ENDPOINT>",
-            "--scenario <FILE>",
+            "--truth-vehicle <FILE>",
             "--rate <HZ>",
             "[default: 50]",
             "--no-shield",

@@ -116,22 +116,24 @@ pub fn run(
                 },
             )?;
             let _ = write!(text, "{w}");
-            // With an observable wash, the joint (c_i, κ_i, λ_i) fit (the filter's whisker
-            // model has the wash term, `wash_coeff`); otherwise the configured model with
-            // κ_i = 0 (the paper's c_i unless `filter.whisker_model.large_deflection`). λ_i
-            // (`mass_coeff`) of the same fit where observable, else the pooled λ of the rods
-            // where that is, else 0 (the massless rod; `WhiskerResult::mass_coeff`).
+            // Only physical values the data support; what is kept or held to physics is
+            // said (`WhiskerResult::config_values`).
             for (i, s) in w.sensors.iter().enumerate() {
-                let (c, k) = if s.wash_observable {
-                    (s.coeff, s.wash)
-                } else {
-                    (s.coeff_no_wash, 0.0)
+                let Some(v) = w.config_values(i) else {
+                    continue;
                 };
-                update.whisker_coeffs.push((s.id, c));
-                update.whisker_wash.push((s.id, k));
-                update
-                    .whisker_mass
-                    .push((s.id, w.mass_coeff(i, s.wash_observable)));
+                if let Some(c) = v.coeff {
+                    update.whisker_coeffs.push((s.id, c));
+                }
+                if let Some(k) = v.wash {
+                    update.whisker_wash.push((s.id, k));
+                }
+                if let Some(l) = v.mass {
+                    update.whisker_mass.push((s.id, l));
+                }
+                for n in &v.notes {
+                    let _ = writeln!(text, "  whisker {}: {n}", s.id);
+                }
             }
             SysidOutcome::Whiskers(w, scale)
         }

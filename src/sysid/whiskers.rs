@@ -160,15 +160,14 @@ pub struct WhiskerResult {
 }
 
 impl WhiskerResult {
-    /// The mass coefficient to configure for sensor `k` with the fit with (`with_wash`) or
+    /// The mass coefficient the data give sensor `k` with the fit with (`with_wash`) or
     /// without the wash: its own λ where observable, else the pooled λ where that is
     /// observable (a rod along the thrust axis, like the top whisker, has in free flight a
     /// load that is the drag over the mass, collinear with its airflow: λ is not observable
-    /// from its own readings, but the rods are one build), else 0 (the massless rod).
-    pub fn mass_coeff(&self, k: usize, with_wash: bool) -> f64 {
-        let Some(s) = self.sensors.get(k) else {
-            return 0.0;
-        };
+    /// from its own readings, but the rods are one build), else `None`. May be negative
+    /// (the data's optimum, not yet held to physics: see [`Self::config_values`]).
+    pub fn mass_coeff(&self, k: usize, with_wash: bool) -> Option<f64> {
+        let s = self.sensors.get(k)?;
         let own = if with_wash {
             s.mass_observable.then_some(s.mass)
         } else {
@@ -179,8 +178,73 @@ impl WhiskerResult {
                 .filter(|(l, ci)| *ci < 0.5 * l.abs().max(2e-4))
                 .map(|(l, _)| l)
         })
-        .unwrap_or(0.0)
     }
+
+    /// What `--write-config` writes for sensor `k`: only physical values the data support.
+    ///
+    /// - κ_i observable and ≥ 0: the joint fit (c_i, κ_i); observable but < 0 (an upward
+    ///   wash) the constrained optimum, κ_i = 0 with the c_i of the fit without the wash;
+    ///   not observable: c_i of the fit without the wash, κ_i kept (the prior).
+    /// - c_i not a finite number > 0: kept.
+    /// - λ_i (own, else pooled) observable and ≥ 0: written; < 0: 0 (the constrained
+    ///   optimum); not observable: kept.
+    ///
+    /// `None` keeps the config's value; every kept or corrected value has a note.
+    pub fn config_values(&self, k: usize) -> Option<ConfigValues> {
+        let s = self.sensors.get(k)?;
+        let mut v = ConfigValues::default();
+        let with_wash = s.wash_observable && s.wash.is_finite() && s.wash >= 0.0;
+        let c = if with_wash {
+            v.wash = Some(s.wash);
+            s.coeff
+        } else if s.wash_observable {
+            v.notes.push(format!(
+                "κ {:.4} < 0 (an upward wash) is not physical: κ = 0 and the c of the fit without the wash",
+                s.wash
+            ));
+            v.wash = Some(0.0);
+            s.coeff_no_wash
+        } else {
+            v.notes
+                .push("κ not observable from these flights: kept the configured value".into());
+            s.coeff_no_wash
+        };
+        if c.is_finite() && c > 0.0 {
+            v.coeff = Some(c);
+        } else {
+            v.notes.push(format!(
+                "c {c:.5} is not a positive coefficient: kept the configured value"
+            ));
+        }
+        match self.mass_coeff(k, with_wash || !s.wash_observable) {
+            Some(l) if l.is_finite() && l >= 0.0 => v.mass = Some(l),
+            Some(l) => {
+                v.notes.push(format!(
+                    "λ {:.4} mrad/(m/s²) < 0 is not physical: λ = 0",
+                    l * 1e3
+                ));
+                v.mass = Some(0.0);
+            }
+            None => v
+                .notes
+                .push("λ not observable from these flights: kept the configured value".into()),
+        }
+        Some(v)
+    }
+}
+
+/// The values [`WhiskerResult::config_values`] writes for one sensor (`None`: keep the
+/// config's), with notes on what was kept or held to physics.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct ConfigValues {
+    /// `coeff` c_i.
+    pub coeff: Option<f64>,
+    /// `wash_coeff` κ_i.
+    pub wash: Option<f64>,
+    /// `mass_coeff` λ_i.
+    pub mass: Option<f64>,
+    /// What was kept or corrected, and why.
+    pub notes: Vec<String>,
 }
 
 impl fmt::Display for WhiskerResult {
@@ -888,7 +952,7 @@ mod tests {
         assert!((pooled - lambda).abs() < 1e-3 * lambda && ci < 0.01 * lambda);
         for k in 0..cfg.whiskers.len() {
             assert!(
-                (r.mass_coeff(k, true) - lambda).abs() < 1e-3 * lambda,
+                (r.mass_coeff(k, true).unwrap() - lambda).abs() < 1e-3 * lambda,
                 "{k}"
             );
         }
@@ -898,12 +962,78 @@ mod tests {
             ..WhiskerOptions::default()
         };
         let r = identify(std::slice::from_ref(&f), &cfg, &off).unwrap();
-        assert!(r.mass_pooled.is_none() && (0..4).all(|k| r.mass_coeff(k, true) == 0.0));
+        assert!(r.mass_pooled.is_none() && (0..4).all(|k| r.mass_coeff(k, true).is_none()));
+        // Not observable: the configured λ is kept, and said so.
+        let v = r.config_values(1).unwrap();
+        assert_eq!(v.mass, None);
+        assert!(
+            v.notes.iter().any(|n| n.starts_with("λ not observable")),
+            "{v:?}"
+        );
         let r = identify(&[flight(&cfg, 0.0)], &cfg, &WhiskerOptions::default()).unwrap();
         assert!(r
             .sensors
             .iter()
             .all(|s| s.mass == 0.0 && !s.mass_observable));
-        assert!((0..4).all(|k| r.mass_coeff(k, true) == 0.0));
+        assert!((0..4).all(|k| r.mass_coeff(k, true).is_none()));
+    }
+
+    #[test]
+    fn nonphysical_fits_are_never_written() {
+        let fit = |wash: f64, obs: bool, coeff: f64, mass: f64, mass_obs: bool| SensorFit {
+            id: 0,
+            n: 100,
+            coeff_config: 0.016,
+            coeff_paper: 0.015,
+            coeff_no_wash: 0.0155,
+            coeff,
+            coeff_ci95: 0.0005,
+            wash,
+            wash_ci95: 0.02,
+            wash_joint: wash,
+            n_hover: 50,
+            wash_observable: obs,
+            mass,
+            mass_ci95: 1e-5,
+            mass_no_wash: mass,
+            mass_no_wash_observable: mass_obs,
+            mass_observable: mass_obs,
+            along_thrust: false,
+            rms_residual: 1e-3,
+            rms_residual_paper: 2e-3,
+            exponent: 2.0,
+            samples: Vec::new(),
+        };
+        let one = |s: SensorFit| {
+            WhiskerResult {
+                sensors: vec![s],
+                mass_pooled: None,
+            }
+            .config_values(0)
+            .unwrap()
+        };
+        // Physical and observable: the joint fit.
+        let v = one(fit(0.2, true, 0.0161, 8e-4, true));
+        assert_eq!(
+            (v.coeff, v.wash, v.mass),
+            (Some(0.0161), Some(0.2), Some(8e-4))
+        );
+        assert!(v.notes.is_empty(), "{v:?}");
+        // An upward wash: κ = 0 with the no-wash c; a negative λ: 0.
+        let v = one(fit(-0.32, true, 0.0170, -3e-4, true));
+        assert_eq!(
+            (v.coeff, v.wash, v.mass),
+            (Some(0.0155), Some(0.0), Some(0.0))
+        );
+        assert_eq!(v.notes.len(), 2, "{v:?}");
+        // Unobservable κ and λ: both kept, c of the fit without the wash.
+        let v = one(fit(0.0, false, 0.0161, 0.0, false));
+        assert_eq!((v.coeff, v.wash, v.mass), (Some(0.0155), None, None));
+        assert_eq!(v.notes.len(), 2, "{v:?}");
+        // A nonpositive or NaN c is kept.
+        for c in [-0.01, 0.0, f64::NAN] {
+            let v = one(fit(0.2, true, c, 8e-4, true));
+            assert_eq!(v.coeff, None, "{c}");
+        }
     }
 }
