@@ -1326,37 +1326,29 @@ mod tests {
     /// the base's model is kept.
     #[test]
     fn ekf_drag_model_replaces_the_base_drag() {
-        let load = |t: &str| Config::from_toml_str(t, "c.toml").unwrap();
+        // `configure --mass 3.0` on the autopilot's parameters `p`.
+        let configure = |p: &AutopilotParams| {
+            let text = starting_config(
+                &Airframe::from_params(p).unwrap(),
+                &shipped(),
+                "base",
+                "tcpout:127.0.0.1:5760",
+                Measured {
+                    mass: Some(3.0),
+                    ..Default::default()
+                },
+            )
+            .unwrap();
+            Config::from_toml_str(&text, "c.toml").unwrap()
+        };
         let mut p = ap_hexa();
-        let text = starting_config(
-            &Airframe::from_params(&p).unwrap(),
-            &shipped(),
-            "base",
-            "tcpout:127.0.0.1:5760",
-            Measured {
-                mass: Some(3.0),
-                ..Default::default()
-            },
-        )
-        .unwrap();
-        let nominal = load(&text);
+        let nominal = configure(&p);
         let d = |c: &Config| (c.drag.mu1, c.drag.mu2, c.drag.rotor_drag_coeff);
         assert_eq!(d(&nominal), d(&shipped()));
         p.set("EK3_DRAG_BCOEF_X", 17.209);
         p.set("EK3_DRAG_BCOEF_Y", 17.209);
         p.set("EK3_DRAG_MCOEF", 0.209);
-        let text = starting_config(
-            &Airframe::from_params(&p).unwrap(),
-            &shipped(),
-            "base",
-            "tcpout:127.0.0.1:5760",
-            Measured {
-                mass: Some(3.0),
-                ..Default::default()
-            },
-        )
-        .unwrap();
-        let cfg = load(&text);
+        let cfg = configure(&p);
         let rho = shipped().vehicle.air_density;
         assert_eq!(cfg.drag.mu1, 0.0);
         assert!((cfg.drag.mu2 - 3.0 * rho / (2.0 * 17.209)).abs() < 1e-6);
@@ -1370,18 +1362,7 @@ mod tests {
         // Momentum drag only: no bluff-body term either.
         p.set("EK3_DRAG_BCOEF_X", 0.0);
         p.set("EK3_DRAG_BCOEF_Y", 0.0);
-        let text = starting_config(
-            &Airframe::from_params(&p).unwrap(),
-            &shipped(),
-            "base",
-            "tcpout:127.0.0.1:5760",
-            Measured {
-                mass: Some(3.0),
-                ..Default::default()
-            },
-        )
-        .unwrap();
-        let cfg = load(&text);
+        let cfg = configure(&p);
         assert_eq!((cfg.drag.mu1, cfg.drag.mu2), (0.0, 0.0));
         assert!(cfg.drag.rotor_drag_coeff > 0.02);
     }

@@ -443,58 +443,33 @@ fn identify(sitl_dir: &std::path::Path) -> Identified {
         c
     };
     let files = f.summary.recording.clone();
-    // `whiskerd sysid thrust REC --config from-autopilot.toml --write-config thrust.toml`.
-    let thrust_path = dir.path().join("thrust.toml");
-    let (out, text) = sysid::run(
-        SysidKind::Thrust,
-        &bridged(from_autopilot.clone()),
-        &from_ap_path,
-        &[],
-        &files,
-        &SysidOptions {
-            write_config: Some(thrust_path.clone()),
-            ..Default::default()
-        },
-    )
-    .expect("sysid thrust");
-    eprintln!("sysid thrust:\n{text}");
+    // `whiskerd sysid KIND REC --config IN --write-config OUT`, each step on the last's file.
+    let step = |kind: SysidKind, input: &std::path::Path, out: &str| {
+        let output = dir.path().join(out);
+        let (outcome, text) = sysid::run(
+            kind,
+            &bridged(Config::load(input).unwrap()),
+            input,
+            &[],
+            &files,
+            &SysidOptions {
+                write_config: Some(output.clone()),
+                ..Default::default()
+            },
+        )
+        .unwrap_or_else(|e| panic!("sysid {kind:?}: {e}"));
+        eprintln!("sysid {kind:?}:\n{text}");
+        (outcome, output)
+    };
+    let (out, thrust_path) = step(SysidKind::Thrust, &from_ap_path, "thrust.toml");
     let SysidOutcome::Thrust(t) = out else {
         unreachable!()
     };
     // SITL's thrust is the configured curve's, scaled by the hover throttle it learns.
     eprintln!("identified thrust scale {:.4}", t.scale());
-    // `whiskerd sysid drag REC --config thrust.toml --write-config identified.toml`.
-    let with_thrust = bridged(Config::load(&thrust_path).unwrap());
-    let id_path = dir.path().join("identified.toml");
-    let (_, text) = sysid::run(
-        SysidKind::Drag,
-        &with_thrust,
-        &thrust_path,
-        &[],
-        &files,
-        &SysidOptions {
-            write_config: Some(id_path.clone()),
-            ..Default::default()
-        },
-    )
-    .expect("sysid drag");
-    eprintln!("sysid drag:\n{text}");
-    // `whiskerd sysid whiskers REC --config drag.toml --write-config identified.toml`.
+    let (_, id_path) = step(SysidKind::Drag, &thrust_path, "identified.toml");
     let with_drag = bridged(Config::load(&id_path).unwrap());
-    let final_path = dir.path().join("identified-whiskers.toml");
-    let (_, text) = sysid::run(
-        SysidKind::Whiskers,
-        &with_drag,
-        &id_path,
-        &[],
-        &files,
-        &SysidOptions {
-            write_config: Some(final_path.clone()),
-            ..Default::default()
-        },
-    )
-    .expect("sysid whiskers");
-    eprintln!("sysid whiskers:\n{text}");
+    let (_, final_path) = step(SysidKind::Whiskers, &id_path, "identified-whiskers.toml");
     let identified = Config::load(&final_path).unwrap();
     eprintln!(
         "whisker coefficients c_i: identified {:?}, from the autopilot (nominal) {:?}",

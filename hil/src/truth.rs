@@ -216,31 +216,25 @@ mod tests {
 
     #[test]
     fn its_errors_name_the_key() {
-        let e = TruthVehicle::from_toml_str(
-            &SHIPPED.replace("body_drag_share = 0.4", "body_drag_share = 1.5"),
-            "t.toml",
-        )
-        .unwrap_err()
-        .to_string();
-        assert!(e.contains("airframe.body_drag_share"), "{e}");
-        let e =
-            TruthVehicle::from_toml_str(&SHIPPED.replace("mass = 1.31", "mass = -1.0"), "t.toml")
+        for (from, to, key) in [
+            (
+                "body_drag_share = 0.4",
+                "body_drag_share = 1.5",
+                "airframe.body_drag_share",
+            ),
+            ("mass = 1.31", "mass = -1.0", "vehicle.mass"),
+            ("[airframe]", "[airframe]\nfilter_gain = 1.0", "filter_gain"),
+            (
+                "quadratic = \"isotropic\"",
+                "quadratic = \"body_axes\"",
+                "drag.quadratic",
+            ),
+        ] {
+            assert!(SHIPPED.contains(from), "{from}");
+            let e = TruthVehicle::from_toml_str(&SHIPPED.replace(from, to), "t.toml")
                 .unwrap_err()
                 .to_string();
-        assert!(e.contains("vehicle.mass"), "{e}");
-        let e = TruthVehicle::from_toml_str(
-            &SHIPPED.replace("[airframe]", "[airframe]\nfilter_gain = 1.0"),
-            "t.toml",
-        )
-        .unwrap_err()
-        .to_string();
-        assert!(e.contains("filter_gain"), "{e}");
-        let e = TruthVehicle::from_toml_str(
-            &SHIPPED.replace("quadratic = \"isotropic\"", "quadratic = \"body_axes\""),
-            "t.toml",
-        )
-        .unwrap_err()
-        .to_string();
-        assert!(e.contains("drag.quadratic"), "{e}");
+            assert!(e.contains(key), "{to}: {e}");
+        }
     }
 }
